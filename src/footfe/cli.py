@@ -185,6 +185,48 @@ def compare(a: Path = typer.Argument(..., help="results folder A"), b: Path = ty
         _fail(str(exc))
 
 
+@app.command()
+def measured(
+    case_dir: Path = typer.Argument(..., help="a case folder of a run (holds sensor_grid.csv and plantar.csv), e.g. DIR/baseline"),
+    file: Path = typer.Argument(..., help="measured plantar pressure export"),
+    format: str = typer.Option("matrix", "--format", help="matrix (plain ASCII matrix) or tekscan (Tekscan ASCII / CSV export)"),
+    pitch: str = typer.Option(None, help="sensor pitch, mm: '5' or row,column '5.08,7.62' (required for matrix; tekscan reads it)"),
+    units: str = typer.Option("kPa", help="pressure unit of a matrix file (kPa, MPa, N/cm2, psi, mmHg, ...)"),
+    frame: str = typer.Option("max_force", help="tekscan frame: a frame number, max_force or peak"),
+    mirror: str = typer.Option("auto", help="mirror the recording (left foot vs the right-foot model): auto, yes or no"),
+    threshold: float = typer.Option(10.0, help="loaded-cell / contact threshold, kPa"),
+) -> None:
+    """Compare a measured plantar pressure recording with a case's simulated sensor grid: align it (rotation,
+    translation, mirror), resample it conserving force, and write measured_comparison.json / .csv,
+    measured_aligned.csv, measured_difference.csv and measured_error.png into the case folder."""
+    from footfe.results.measured import compare_with_measured
+
+    try:
+        p = None if pitch is None else [float(v) for v in pitch.replace("x", ",").split(",") if v.strip()]
+    except ValueError:
+        _fail(f"--pitch must be one or two numbers in mm (e.g. 5 or 5.08,7.62), got {pitch!r}")
+    if mirror not in ("auto", "yes", "no"):
+        _fail(f"--mirror must be auto, yes or no, got {mirror!r}")
+    fr = int(frame) if frame.lstrip("-").isdigit() else frame
+    if fr not in ("max_force", "peak") and not isinstance(fr, int):
+        _fail(f"--frame must be a frame number, max_force or peak, got {frame!r}")
+    if format == "matrix" and p is None:
+        _fail("a plain matrix holds no sensor pitch: pass --pitch (mm), e.g. --pitch 5")
+    try:
+        res = compare_with_measured(case_dir, file, format, p, units, fr, {"auto": "auto", "yes": True, "no": False}[mirror], threshold)
+    except FootFEError as exc:
+        _fail(str(exc))
+    a, t = res["alignment"], res["totals"]
+    typer.echo(f"{file} -> {case_dir}: rotation {a['angle_deg']:.2f} deg, translation ({a['translation_mm'][0]:.1f}, "
+               f"{a['translation_mm'][1]:.1f}) mm{', mirrored' if a['mirrored'] else ''}; force measured {t['measured_force_N']:.1f} N, "
+               f"model {t['simulated_force_N']:.1f} N; RMSE {t['rmse_kPa']:.1f} kPa over loaded cells")
+    typer.echo(f"{'region':12s} {'model peak':>10s} {'meas. peak':>10s} {'model F N':>9s} {'meas. F N':>9s} {'RMSE kPa':>9s}")
+    for r, m in [("total", t), *res["regions"].items()]:
+        typer.echo(f"{r:12s} {m['simulated_peak_kPa']:10.1f} {m['measured_peak_kPa']:10.1f} {m['simulated_force_N']:9.2f} "
+                   f"{m['measured_force_N']:9.2f} {m['rmse_kPa']:9.1f}")
+    typer.echo(f"written: {', '.join(res['files'])}")
+
+
 def main() -> None:  # pragma: no cover
     app()
 

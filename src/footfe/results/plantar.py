@@ -10,6 +10,9 @@ Pressures in MPa (reported in kPa in tables), forces N, areas mm^2.
 
 from __future__ import annotations
 
+import re
+from pathlib import Path
+
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -129,6 +132,29 @@ def write_sensor_grid_csv(path, pressure: np.ndarray, x_edges: np.ndarray, y_edg
                  f"rows={pressure.shape[0]} (y), cols={pressure.shape[1]} (x), unit=kPa\n")
         for row in pressure * 1e3:
             fh.write(",".join(f"{v:.3f}" for v in row) + "\n")
+
+
+_GRID_HEADER = re.compile(r"#\s*footfe sensor grid:\s*pitch_mm=([-+0-9.eE]+),\s*x0_mm=([-+0-9.eE]+)\s*\(anterior\),\s*"
+                          r"y0_mm=([-+0-9.eE]+)\s*\(lateral\),\s*rows=(\d+)\s*\(y\),\s*cols=(\d+)\s*\(x\),\s*unit=kPa")
+
+
+def read_sensor_grid_csv(path):
+    """Read a grid written by :func:`write_sensor_grid_csv`: (pressure (ny, nx) MPa, x_edges, y_edges)."""
+    from footfe.errors import FootFEError
+
+    path = Path(path)
+    with open(path) as fh:
+        first = fh.readline()
+    m = _GRID_HEADER.match(first.strip())
+    if m is None:
+        raise FootFEError(f"{path}: line 1 is not a footfe sensor-grid header ('# footfe sensor grid: pitch_mm=..., "
+                          f"x0_mm=..., y0_mm=..., rows=..., cols=..., unit=kPa'), got {first.strip()[:100]!r}")
+    pitch, x0, y0 = (float(v) for v in m.groups()[:3])
+    ny, nx = int(m.group(4)), int(m.group(5))
+    grid = np.loadtxt(path, delimiter=",", comments="#", ndmin=2)
+    if grid.shape != (ny, nx):
+        raise FootFEError(f"{path}: the header says {ny} x {nx} sensors, the file holds {grid.shape[0]} x {grid.shape[1]}")
+    return grid * 1e-3, x0 + pitch * np.arange(nx + 1), y0 + pitch * np.arange(ny + 1)
 
 
 def plot_plantar_map(path, xy: np.ndarray, value: np.ndarray, masks: dict[str, np.ndarray] | None = None,
