@@ -197,3 +197,30 @@ def test_foundation_stop_slope_only_once_the_layer_is_squeezed_through():
     for x in (-0.5, 0.05):
         fd = (law.pressure(np.array([x + e]), np.ones(1))[0] - law.pressure(np.array([x - e]), np.ones(1))[0]) / (2 * e)
         assert abs(fd[0] - law.pressure(np.array([x]), np.ones(1))[1][0]) < 1e-6
+
+
+def test_rounded_foundation_is_c1_and_exact_outside_the_rounding():
+    import numpy as np
+
+    from footfe.contact.normal import ElasticFoundation
+
+    w, tc = 0.1, 1.2
+    law = ElasticFoundation(1.01, stop_stiffness=100.0, smoothing=w)
+    exact = ElasticFoundation(1.01, stop_stiffness=100.0)
+    k = 1.01 / tc
+    t = lambda x: np.full(len(x), tc)
+    # outside the rounding bands the law is the exact one
+    h = np.array([-tc - 0.2, -tc + 0.06, -0.3, -0.06, 0.06, 0.5])
+    p, dp = law.pressure(h, t(h))
+    pe, dpe = exact.pressure(h, t(h))
+    assert np.allclose(p, pe, rtol=1e-12, atol=0) and np.allclose(dp, dpe, rtol=1e-12)
+    # at the first touch (the initial gap) k w / 8 with half the slope; zero and flat at -w/2
+    p0, dp0 = law.pressure(np.array([-tc, -tc - w / 2]), t([0, 0]))
+    assert np.allclose(p0, [k * w / 8, 0.0]) and np.allclose(dp0, [k / 2, 0.0])
+    # the slope is continuous and equals the central difference of the pressure everywhere
+    xs = np.concatenate([np.linspace(-tc - 0.1, -tc + 0.1, 41), np.linspace(-0.1, 0.1, 41)])
+    e = 1e-7
+    fd = (law.pressure(xs + e, t(xs))[0] - law.pressure(xs - e, t(xs))[0]) / (2 * e)
+    slope = law.pressure(xs, t(xs))[1]
+    assert np.allclose(fd, slope, atol=1e-4)  # FD error at the band ends (C1 points): k e / (4 w)
+    assert np.max(np.abs(np.diff(slope))) < 1.01 * (100.0 + k) * (xs[1] - xs[0]) / w

@@ -162,6 +162,14 @@ class ElasticFoundation(NormalLaw):
     #: slope (MPa/mm) added once the layer is squeezed through (bone on bone, h > 0); None = none.
     #: Without it a joint under kN loads closes by millimetres and the bones interpenetrate.
     stop_stiffness: float | None = None
+    #: width w (mm) over which each kink (layer touched, layer squeezed through) is rounded into a
+    #: parabola, so the slope rises continuously from 0 to k: p = k (c + w/2)^2 / (2 w) for
+    #: |c| < w / 2, c the compression, and the exact law outside. 0 = the exact piecewise-linear law.
+    #: A joint starts with every node exactly at the first kink (t_c = its initial gap), and nodes
+    #: hopping across it change the tangent by k between Newton iterations; rounded, Newton sees a
+    #: C1 law. The price: at its initial gap a node carries k w / 8 (0.01 MPa for w = 0.1 mm, 1.2 mm
+    #: joint) with half the slope, instead of zero.
+    smoothing: float = 0.0
     keyword = "FOUNDATION"
 
     def __post_init__(self):
@@ -171,6 +179,8 @@ class ElasticFoundation(NormalLaw):
             raise ModelError(f"elastic foundation: thickness t_c must be > 0 mm, got {self.thickness}")
         if self.stop_stiffness is not None and not self.stop_stiffness > 0:
             raise ModelError(f"elastic foundation: stop stiffness must be > 0 MPa/mm, got {self.stop_stiffness}")
+        if not self.smoothing >= 0:
+            raise ModelError(f"elastic foundation: smoothing width must be >= 0 mm, got {self.smoothing}")
         if not 0 < self.t_min <= self.t_max:
             raise ModelError(f"elastic foundation: need 0 < t_min <= t_max, got {self.t_min}, {self.t_max}")
 
@@ -180,13 +190,20 @@ class ElasticFoundation(NormalLaw):
         return np.clip(initial_gap, self.t_min, self.t_max)
 
     def pressure(self, h, t_c):
-        k = self.modulus / t_c
-        closed = h >= -t_c  # touching the layer counts as closed (stiffness present at zero pressure)
-        p, dp = np.where(closed, k * (t_c + h), 0.0), np.where(closed, k, 0.0)
+        h = np.asarray(h, float)
+        k = self.modulus / np.asarray(t_c, float)
+        if self.smoothing > 0:
+            p, dp = _rounded_ramp(t_c + h, k, self.smoothing)
+        else:
+            closed = h >= -t_c  # touching the layer counts as closed (stiffness present at zero pressure)
+            p, dp = np.where(closed, k * (t_c + h), 0.0), np.where(closed, k, 0.0)
         if self.stop_stiffness:
-            through = h > 0
-            p = p + np.where(through, self.stop_stiffness * h, 0.0)
-            dp = dp + np.where(through, self.stop_stiffness, 0.0)
+            if self.smoothing > 0:
+                ps, dps = _rounded_ramp(h, self.stop_stiffness, self.smoothing)
+            else:
+                through = h > 0
+                ps, dps = np.where(through, self.stop_stiffness * h, 0.0), np.where(through, self.stop_stiffness, 0.0)
+            p, dp = p + ps, dp + dps
         return p, dp
 
     def reach(self, t_c):
@@ -194,6 +211,17 @@ class ElasticFoundation(NormalLaw):
 
     def uses_thickness(self) -> bool:
         return True
+
+
+def _rounded_ramp(c, k, w):
+    """k * max(c, 0) with its kink rounded over |c| < w / 2: value and slope (C1, exact outside)."""
+    c = np.asarray(c, float)
+    k = np.broadcast_to(k, c.shape)
+    inner = np.abs(c) < 0.5 * w
+    q = c + 0.5 * w
+    p = np.where(c >= 0.5 * w, k * c, np.where(inner, k * q * q / (2.0 * w), 0.0))
+    dp = np.where(c >= 0.5 * w, k, np.where(inner, k * q / w, 0.0))
+    return p, dp
 
 
 LAWS = {"HARD": Hard, "LINEAR": Linear, "TABULAR": Tabular, "EXPONENTIAL": Exponential, "FOUNDATION": ElasticFoundation}

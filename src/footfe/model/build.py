@@ -30,6 +30,12 @@ from footfe.model.model import tet_volumes
 from footfe.model.model import Boundary, Incrementation, Model, NodalLoads, SolidBlock, Step, Surface, TrussBlock
 
 
+#: mm over which the cartilage law's kinks are rounded (contact.normal.ElasticFoundation.smoothing):
+#: small against the 1-3 mm joint closures under load, and it keeps the thousands of joint nodes
+#: that start exactly at the first kink from flipping the tangent between Newton iterations
+JOINT_ROUNDING = 0.1
+
+
 @dataclass
 class MuscleLoad:
     """A muscle's line of action: the nodes its force is applied at and the unit direction there."""
@@ -350,7 +356,8 @@ def build_foot_model(foot, pad, cfg: Config) -> FootModel:
     surfaces = {k.upper(): Surface(k.upper(), v) for k, v in foot.surfaces.items() if len(v)}
     pairs = []
     joint = Interaction("CARTILAGE", ElasticFoundation(cfg.materials.cartilage_modulus,
-                                                       stop_stiffness=cfg.materials.bone_contact_stiffness))
+                                                       stop_stiffness=cfg.materials.bone_contact_stiffness,
+                                                       smoothing=JOINT_ROUNDING))
     for a in L.ARTICULATIONS:
         ms, ss = f"{a.name}__{a.master}".upper(), f"{a.name}__{a.slave}".upper()
         if ms in surfaces and ss in surfaces:
