@@ -244,7 +244,10 @@ def _ray_bones(p: PhantomParams) -> tuple[dict[str, Primitive], dict]:
 
     # --- talus and calcaneus
     heel_z = p.heel_pad
-    tb = np.array([43 * s, 4 * s, 0.0])           # talar body centre (x, y); z below
+    # talar body centre (x, y; z below): the ankle centre sits 56 mm in front of the back of the heel
+    # bone's 10 mm, as Delp's ankle is 48.8 mm in front of the posterior-inferior calcaneus (x 0.94);
+    # with the Achilles on the back of the calcaneus this gives its ~40 mm moment arm (in vivo 40-55)
+    tb = np.array([55 * s, 4 * s, 0.0])
     dome_top = heel_z + 61 * s
     tb[2] = dome_top - 15 * s
     head_c = nav_c + np.array([-14 * s, -2 * s, 1 * s])
@@ -266,7 +269,7 @@ def _ray_bones(p: PhantomParams) -> tuple[dict[str, Primitive], dict]:
     ant_c = ant_inf + np.array([-4 * s, 0, 11 * s])
     body = RoundCone(tuple(body_a), tuple(ant_c), 17 * s, 11.5 * s)
     antp = Ellipsoid(tuple(ant_c), (10 * s, 12 * s, 11 * s), frame(direction(p.calcaneal_pitch * 0.5, -12)))
-    sust = Ellipsoid((tb[0] + 10 * s, 15 * s, tb[2] - 15 * s), (11 * s, 8 * s, 5 * s))
+    sust = Ellipsoid((tb[0] + 8 * s, 12 * s, tb[2] - 15 * s), (12 * s, 9 * s, 5 * s))
     bones["calcaneus"] = Union([post, body, antp, sust], k=4 * s)
     lm["calcaneal_tuberosity"] = tub
     lm["calcaneus_anterior_inferior"] = ant_inf
@@ -277,22 +280,24 @@ def _ray_bones(p: PhantomParams) -> tuple[dict[str, Primitive], dict]:
     bones["tibia"] = Union([
         Ellipsoid(tuple(plafond), (19 * s, 21 * s, 12 * s)),
         RoundCone(tuple(plafond + np.array([0, 0, 4 * s])), (tb[0] - 2 * s, tb[1] + 2 * s, z_cut + 10), 17 * s, 12.5 * s),
-        Ellipsoid((tb[0] + 2 * s, tb[1] + 17.5 * s, dome_top - 6 * s), (9 * s, 5.5 * s, 16 * s)),  # medial malleolus
+        # medial malleolus: its tip ~8 mm above the sustentaculum tali (the deltoid ligament spans it)
+        Ellipsoid((tb[0] + 2 * s, tb[1] + 17.5 * s, dome_top - 4 * s), (9 * s, 5.5 * s, 13 * s)),
     ], k=4 * s)
-    lat = np.array([tb[0] - 5 * s, tb[1] - 19.0 * s, dome_top - 12 * s])
+    # lateral malleolus: beside the talus, its tip clear of the calcaneus (no bone-bone contact there)
+    lat = np.array([tb[0] - 5 * s, tb[1] - 21.0 * s, dome_top - 7 * s])
     bones["fibula"] = Union([
-        Ellipsoid(tuple(lat), (9 * s, 6.5 * s, 17 * s)),
+        Ellipsoid(tuple(lat), (9 * s, 6.5 * s, 12 * s)),
         RoundCone(tuple(lat + np.array([0, 0, 8 * s])), (lat[0] - 4 * s, lat[1] - 1 * s, z_cut + 10), 7 * s, 6.5 * s),
     ], k=3 * s)
-    lm["medial_malleolus"] = np.array([tb[0] + 2 * s, tb[1] + 23 * s, dome_top - 14 * s])
-    lm["lateral_malleolus"] = lat + np.array([0, -6.5 * s, -8 * s])
+    lm["medial_malleolus"] = np.array([tb[0] + 2 * s, tb[1] + 23 * s, dome_top - 10 * s])
+    lm["lateral_malleolus"] = lat + np.array([0, -6.5 * s, -6 * s])
 
     # --- Achilles tendon (flattened band; evaluated in a y-stretched space)
-    ins = np.array([tub[0] - 12 * s, -3 * s, heel_z + 22 * s])
+    ins = np.array([tub[0] - 15 * s, -3 * s, heel_z + 22 * s])
     lm["achilles_insertion"] = ins
     ach = _Flat(Union([
         RoundCone(tuple(ins), (ins[0] + 1 * s, ins[1], ins[2] + 25 * s), 6 * s, 4.0 * s),
-        RoundCone((ins[0] + 1 * s, ins[1], ins[2] + 25 * s), (ins[0] + 4 * s, ins[1] + 1 * s, z_cut + 10), 4.0 * s, 4.5 * s),
+        RoundCone((ins[0] + 1 * s, ins[1], ins[2] + 25 * s), (ins[0] + 12 * s, ins[1] + 1 * s, z_cut + 10), 4.0 * s, 4.5 * s),
     ], k=3 * s), centre_y=ins[1], stretch=0.45)
     lm["z_cut"] = np.array([0.0, 0.0, z_cut])
     return bones, {"landmarks": lm, "achilles": ach, "z_cut": z_cut, "mt_head": mt_head,
@@ -333,8 +338,9 @@ def _envelope(p: PhantomParams, info: dict) -> list[Primitive]:
         Ellipsoid((105 * s, -4 * s, 36 * s), (70 * s, 35 * s, 33 * s), frame(direction(0, -4), roll_deg=-8)),
         Ellipsoid((110 * s, 6 * s, 46 * s), (60 * s, 30 * s, 24 * s)),
         # leg up to the cut
-        RoundCone((ank[0] - 6 * s, ank[1] - 1 * s, ank[2] - 6 * s), (ank[0] - 8 * s, ank[1] - 2 * s, z_cut + 20),
-                  36 * s, 33 * s),
+        # (its back stays behind the Achilles tendon, which runs ~40 mm behind the ankle centre)
+        RoundCone((ank[0] - 14 * s, ank[1] - 1 * s, ank[2] - 6 * s), (ank[0] - 14 * s, ank[1] - 2 * s, z_cut + 20),
+                  40 * s, 35 * s),
     ]
     # ball of the foot: capsule across the metatarsal heads, its bottom just below the ground
     ra, rb = 0.5 * (mth[0][2] + 8 * s + 9.5 * s + 1.0), 0.5 * (mth[4][2] + 6 * s + 6.4 * s + 1.0)
