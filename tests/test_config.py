@@ -29,3 +29,31 @@ def test_bad_config_names_key_and_allowed_values(text, match):
 def test_missing_case_file():
     with pytest.raises(ConfigError, match="does not exist"):
         load_config("/no/such/case.yaml")
+
+
+def test_results_section_defaults_and_measured_pressure(tmp_path):
+    text = default_config_yaml()
+    assert "results:\n" in text and "measured_pressure: null" in text and "history_vtu: point" in text
+    cfg = load_config_text(text)
+    assert cfg.results.measured_pressure is None and cfg.results.history_vtu == "point"
+    f = tmp_path / "walk.csv"
+    f.write_text("0 1\n2 3\n")
+    cfg = load_config_text(f"results: {{measured_pressure: {{path: {f}, pitch: [5.08, 7.62], units: N/cm2, mirror: false}}}}")
+    mp = cfg.results.measured_pressure
+    assert mp.path == f.resolve() and mp.pitch == [5.08, 7.62] and mp.mirror is False and mp.format == "matrix"
+    assert load_config_text(f"results: {{measured_pressure: {{path: {f}, format: tekscan, frame: 12}}}}").results.measured_pressure.frame == 12
+
+
+@pytest.mark.parametrize("body,match", [
+    ("{{path: {f}, pitch: 5, mirorr: true}}", r"results.measured_pressure.mirorr: unknown key \(did you mean 'mirror'\?\); allowed: path, format, pitch"),
+    ("{{path: {f}}}", r"results.measured_pressure: .*a plain matrix holds no sensor pitch"),
+    ("{{path: /no/such/walk.csv, pitch: 5}}", r"results.measured_pressure.path: .*does not exist"),
+    ("{{path: {f}, pitch: 5, units: furlong}}", r"results.measured_pressure.units: .*unknown pressure unit 'furlong'"),
+    ("{{path: {f}, pitch: [5, 0]}}", r"results.measured_pressure.pitch: .*one or two positive numbers"),
+    ("{{path: {f}, format: emed}}", r"results.measured_pressure.format: Input should be 'matrix' or 'tekscan'"),
+])
+def test_bad_measured_pressure_config(tmp_path, body, match):
+    f = tmp_path / "walk.csv"
+    f.write_text("0 1\n")
+    with pytest.raises(ConfigError, match=match):
+        load_config_text("results: {measured_pressure: " + body.format(f=f) + "}")

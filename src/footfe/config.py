@@ -12,10 +12,10 @@ from __future__ import annotations
 
 import difflib
 from pathlib import Path
-from typing import Literal
+from typing import Literal, get_args
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from footfe.errors import FootFEError
 
@@ -94,6 +94,58 @@ class SolverConfig(_Strict):
     threads: int | None = Field(None, ge=1)
 
 
+class MeasuredPressureConfig(_Strict):
+    """A measured plantar pressure recording each case is compared with (footfe.results.measured)."""
+
+    path: Path = Field(..., description="the export file (plain matrix or Tekscan ASCII / CSV)")
+    format: Literal["matrix", "tekscan"] = "matrix"
+    pitch: float | list[float] | None = Field(None, description="sensor pitch, mm: one number or [row, column]; required for 'matrix', read from the file for 'tekscan'")
+    units: str = Field("kPa", description="pressure unit of a 'matrix' file (kPa, MPa, N/cm2, psi, ...)")
+    frame: int | Literal["max_force", "peak"] = Field("max_force", description="Tekscan frame: its number, 'max_force' or 'peak'")
+    mirror: bool | Literal["auto"] = Field("auto", description="mirror the recording (a left foot against the right-foot model); auto = the better fit")
+    threshold_kPa: float = Field(10.0, ge=0, description="loaded-cell / contact threshold for RMSE and contact area, kPa")
+
+    @field_validator("path")
+    @classmethod
+    def _exists(cls, v: Path) -> Path:
+        if not Path(v).is_file():
+            raise ValueError(f"measured pressure file {str(v)!r} does not exist")
+        return Path(v).resolve()
+
+    @field_validator("pitch")
+    @classmethod
+    def _pitch(cls, v):
+        vals = [v] if isinstance(v, (int, float)) else v
+        if vals is not None and (len(vals) not in (1, 2) or any(p <= 0 for p in vals)):
+            raise ValueError(f"pitch must be one or two positive numbers (mm), got {v!r}")
+        return v
+
+    @field_validator("units")
+    @classmethod
+    def _units(cls, v: str) -> str:
+        from footfe.results.measured import PRESSURE_UNITS
+
+        if v.strip().lower().replace(" ", "") not in PRESSURE_UNITS:
+            raise ValueError(f"unknown pressure unit {v!r}; known: {', '.join(sorted(PRESSURE_UNITS))}")
+        return v
+
+    @model_validator(mode="after")
+    def _needs_pitch(self):
+        if self.format == "matrix" and self.pitch is None:
+            raise ValueError("a plain matrix holds no sensor pitch: give 'pitch' (mm)")
+        return self
+
+
+class ResultsConfig(_Strict):
+    """What a run writes besides the standard results (footfe.results)."""
+
+    measured_pressure: MeasuredPressureConfig | None = Field(
+        None, description="measured plantar pressure to compare each case with, e.g. {path: walk.csv, format: matrix, pitch: 5.0}; "
+                          "keys: path, format (matrix | tekscan), pitch (mm), units, frame, mirror (true | false | auto), threshold_kPa; null = none")
+    history_vtu: Literal["none", "point", "full"] = Field(
+        "point", description="one VTU per converged TMF trial (history.pvd): none, point (U, RF, contact) or full (also stresses, strains)")
+
+
 class Config(_Strict):
     """A footfe case. Every default reproduces the thesis model."""
 
@@ -106,6 +158,7 @@ class Config(_Strict):
     friction: FrictionConfig = FrictionConfig()
     loading: LoadingConfig = LoadingConfig()
     solver: SolverConfig = SolverConfig()
+    results: ResultsConfig = ResultsConfig()
     output: Path = Path("footfe-results")
 
     @field_validator("scan", "label_map")
@@ -114,6 +167,16 @@ class Config(_Strict):
         if v is not None and not Path(v).exists():
             raise ValueError(f"file or folder {str(v)!r} does not exist")
         return v
+
+
+def _model_type(annotation):
+    """The pydantic model class of a field annotation (unwrapping ``X | None``), else None."""
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return annotation
+    for a in get_args(annotation):
+        if isinstance(a, type) and issubclass(a, BaseModel):
+            return a
+    return None
 
 
 def _format(exc: ValidationError, model: type[BaseModel]) -> str:
@@ -125,7 +188,7 @@ def _format(exc: ValidationError, model: type[BaseModel]) -> str:
             parent = model
             for p in err["loc"][:-1]:
                 f = parent.model_fields.get(str(p)) if isinstance(parent, type) else None
-                parent = f.annotation if f is not None and isinstance(f.annotation, type) else None
+                parent = _model_type(f.annotation) if f is not None else None
                 if parent is None:
                     break
             allowed = list(parent.model_fields) if isinstance(parent, type) and issubclass(parent, BaseModel) else []
