@@ -84,9 +84,15 @@ def add_to_vtu(model: Model, vtu: str | Path) -> None:
     """Add the contact point data to an existing VTU written by footfe.results.fields."""
     import meshio
 
+    from footfe.results.fields import _add_field_data, read_field_data
+
+    keep = read_field_data(vtu)  # meshio does not write field data back
     mesh = meshio.read(vtu)
     mesh.point_data.update(point_fields(model))
+    mesh.field_data = {}
     mesh.write(vtu)
+    if keep:
+        _add_field_data(Path(vtu), keep)
 
 
 def write_contact_results(model: Model, out_dir: str | Path, prefix: str = "") -> Path | None:

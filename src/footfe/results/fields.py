@@ -49,28 +49,97 @@ def element_fields(model: Model, u: np.ndarray) -> list[BlockFields]:
     return out
 
 
-def write_vtu(model: Model, u: np.ndarray, reactions: np.ndarray, path: str | Path) -> Path:
-    """ParaView-ready VTU: U and RF at nodes; S, MISES, LE per tet; truss N and strain per line."""
-    fields = element_fields(model, u)
-    cells, cd = [], {"S": [], "MISES": [], "LE": [], "TRUSS_FORCE": [], "TRUSS_STRAIN": [], "ELEMENT_LABEL": []}
-    for b, f in zip(model.blocks, fields):
-        m = len(b.elements)
-        cells.append(("tetra" if b.element_type == "C3D4" else "line", b.elements))
-        cd["S"].append(f.stress if f.stress is not None else np.zeros((m, 6)))
-        cd["MISES"].append(f.mises if f.mises is not None else np.zeros(m))
-        cd["LE"].append(f.log_strain if f.log_strain is not None else np.zeros((m, 6)))
-        cd["TRUSS_FORCE"].append(f.force if f.force is not None else np.zeros(m))
-        cd["TRUSS_STRAIN"].append(f.strain if f.strain is not None else np.zeros(m))
-        cd["ELEMENT_LABEL"].append(b.labels.astype(np.int64))
-    mesh = meshio.Mesh(
-        model.nodes,
-        cells,
-        point_data={"U": np.asarray(u).reshape(-1, 3), "RF": np.asarray(reactions).reshape(-1, 3),
-                    "NODE_LABEL": model.node_labels},
-        cell_data=cd,
-    )
+def write_vtu(model: Model, u: np.ndarray, reactions: np.ndarray, path: str | Path, cell_fields: bool = True,
+              extra_point_data: dict[str, np.ndarray] | None = None,
+              extra_cell_data: dict[str, dict[str, np.ndarray]] | None = None,
+              field_data: dict[str, float] | None = None) -> Path:
+    """ParaView-ready VTU: U and RF at nodes; S, MISES, LE, the principal log strains LE_MAX_PRINCIPAL,
+    LE_MIN_PRINCIPAL, LE_MAX_SHEAR ((e1 - e3) / 2) per tet; truss N and strain per line.
+
+    ``cell_fields=False`` writes the mesh and point data only (a light load-history frame).
+    ``extra_point_data``: name -> (n_nodes, ...) arrays; ``extra_cell_data``: name -> {block name:
+    (m_block, ...) array} (0 in blocks not named); ``field_data``: name -> number (e.g. the TMF)."""
+    from footfe.results.tissue import principal_strains
+
     path = Path(path)
-    mesh.write(path)
+    cells = [("tetra" if b.element_type == "C3D4" else "line", b.elements) for b in model.blocks]
+    cd: dict[str, list[np.ndarray]] = {"ELEMENT_LABEL": [b.labels.astype(np.int64) for b in model.blocks]}
+    if cell_fields:
+        fields = element_fields(model, u)
+        for k in ("S", "MISES", "LE", "LE_MAX_PRINCIPAL", "LE_MIN_PRINCIPAL", "LE_MAX_SHEAR", "TRUSS_FORCE", "TRUSS_STRAIN"):
+            cd[k] = []
+        for b, f in zip(model.blocks, fields):
+            m = len(b.elements)
+            pr = principal_strains(f.log_strain) if f.log_strain is not None else np.zeros((m, 3))
+            cd["S"].append(f.stress if f.stress is not None else np.zeros((m, 6)))
+            cd["MISES"].append(f.mises if f.mises is not None else np.zeros(m))
+            cd["LE"].append(f.log_strain if f.log_strain is not None else np.zeros((m, 6)))
+            cd["LE_MAX_PRINCIPAL"].append(pr[:, 0])
+            cd["LE_MIN_PRINCIPAL"].append(pr[:, 2])
+            cd["LE_MAX_SHEAR"].append(0.5 * (pr[:, 0] - pr[:, 2]))
+            cd["TRUSS_FORCE"].append(f.force if f.force is not None else np.zeros(m))
+            cd["TRUSS_STRAIN"].append(f.strain if f.strain is not None else np.zeros(m))
+    for name, per_block in (extra_cell_data or {}).items():
+        arrays = []
+        for b in model.blocks:
+            a = per_block.get(b.name)
+            if a is None:
+                ref = next(iter(per_block.values()))
+                a = np.zeros((len(b.elements), *np.shape(ref)[1:]), dtype=np.asarray(ref).dtype)
+            arrays.append(np.asarray(a))
+        cd[name] = arrays
+    pd = {"U": np.asarray(u).reshape(-1, 3), "RF": np.asarray(reactions).reshape(-1, 3), "NODE_LABEL": model.node_labels}
+    pd.update(extra_point_data or {})
+    meshio.Mesh(model.nodes, cells, point_data=pd, cell_data=cd).write(path)
+    if field_data:
+        _add_field_data(path, field_data)
+    return path
+
+
+def _add_field_data(path: Path, values: dict[str, float]) -> None:
+    """Insert a VTK <FieldData> block (one-value Float64 arrays, ASCII) into a VTU written by meshio
+    (meshio 5.3 drops field data on writing); ParaView shows them in the Information panel."""
+    from xml.sax.saxutils import quoteattr
+
+    arrays = "".join(f'<DataArray type="Float64" Name={quoteattr(k)} NumberOfTuples="1" format="ascii">{float(v):.17g}</DataArray>'
+                     for k, v in values.items())
+    data = path.read_bytes()
+    tag = b"<UnstructuredGrid>"
+    i = data.find(tag)
+    if i < 0:
+        raise ValueError(f"{path} is not a VTU UnstructuredGrid file")
+    i += len(tag)
+    path.write_bytes(data[:i] + b"\n<FieldData>" + arrays.encode() + b"</FieldData>" + data[i:])
+
+
+def read_field_data(path: str | Path) -> dict[str, float]:
+    """The one-value <FieldData> arrays of a VTU written by :func:`write_vtu` (e.g. TMF_N)."""
+    import re
+
+    with open(path, "rb") as fh:
+        head = fh.read(1 << 16).decode("latin-1")
+    m = re.search(r"<FieldData>(.*?)</FieldData>", head, re.S)
+    if m is None:
+        return {}
+    return {name: float(v) for name, v in re.findall(r'<DataArray[^>]*Name="([^"]+)"[^>]*>\s*([^<\s]+)\s*</DataArray>', m.group(1))}
+
+
+def write_pvd(path: str | Path, datasets: list[dict]) -> Path:
+    """A ParaView collection (.pvd). ``datasets``: dicts with ``file`` (a VTU path), ``timestep`` (number,
+    default 0), optional ``part`` (int) and ``name``; files are written relative to the PVD's folder."""
+    import os
+    from xml.sax.saxutils import quoteattr
+
+    path = Path(path)
+    lines = ['<?xml version="1.0"?>', '<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">', "  <Collection>"]
+    for d in datasets:
+        rel = os.path.relpath(Path(d["file"]).resolve(), path.parent.resolve()).replace(os.sep, "/")
+        attrs = f'timestep="{float(d.get("timestep", 0.0)):.9g}" part="{int(d.get("part", 0))}"'
+        if d.get("name"):
+            attrs += f" name={quoteattr(str(d['name']))}"
+        lines.append(f"    <DataSet {attrs} file={quoteattr(rel)}/>")
+    lines += ["  </Collection>", "</VTKFile>"]
+    path.write_text("\n".join(lines) + "\n")
     return path
 
 
@@ -125,14 +194,16 @@ def solution_summary(solution) -> dict:
     }
 
 
-def write_results(model: Model, solution, out_dir: str | Path, extra: dict | None = None) -> Path:
+def write_results(model: Model, solution, out_dir: str | Path, extra: dict | None = None,
+                  extra_cell_data: dict[str, dict[str, np.ndarray]] | None = None, field_data: dict[str, float] | None = None) -> Path:
     """Write a results folder. A non-converged solution writes the last converged state under
     names that cannot be mistaken for a finished result (``INCOMPLETE_*``) and ``summary.json``
     with ``converged: false``."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     prefix = "" if solution.converged else "INCOMPLETE_"
-    write_vtu(model, solution.u, solution.reactions, out / f"{prefix}results.vtu")
+    write_vtu(model, solution.u, solution.reactions, out / f"{prefix}results.vtu", extra_cell_data=extra_cell_data,
+              field_data=field_data)
     write_nodal_csv(model, solution.u, solution.reactions, out / f"{prefix}nodal.csv")
     write_elements_csv(model, solution.u, out / f"{prefix}elements.csv")
     summary = solution_summary(solution)

@@ -609,7 +609,7 @@ def plot_error_map(path, sim_kPa: np.ndarray, meas_kPa: np.ndarray, x_edges: np.
 
     diff = sim_kPa - meas_kPa
     vmax = max(float(sim_kPa.max()), float(meas_kPa.max()), 1e-9)
-    dmax = max(float(np.abs(diff).max()), 1e-9)
+    dmax = max(float(np.abs(diff).max()), 0.01 * vmax)  # a near-perfect match is not painted as noise at full scale
     ext = (y_edges[0], y_edges[-1], x_edges[0], x_edges[-1])  # horizontal: lateral, vertical: anterior
     fig, axes = plt.subplots(1, 3, figsize=(10.5, 6.8), dpi=110, sharey=True)
     panels = [(sim_kPa, "simulated", "jet", 0.0, vmax), (meas_kPa, "measured (aligned)", "jet", 0.0, vmax),
