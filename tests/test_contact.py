@@ -224,3 +224,38 @@ def test_rounded_foundation_is_c1_and_exact_outside_the_rounding():
     slope = law.pressure(xs, t(xs))[1]
     assert np.allclose(fd, slope, atol=1e-4)  # FD error at the band ends (C1 points): k e / (4 w)
     assert np.max(np.abs(np.diff(slope))) < 1.01 * (100.0 + k) * (xs[1] - xs[0]) / w
+
+
+@pytest.mark.parametrize("small_sliding", [True, False])
+@pytest.mark.parametrize("law", ["foundation", "rounded", "hard"])
+def test_contact_tangent_equals_central_difference_of_contact_forces(small_sliding, law):
+    """The pair's tangent is the derivative of its forces (so Newton converges quadratically),
+    checked along a random direction at a randomly perturbed, sheared and tilted state."""
+    import dataclasses
+
+    import numpy as np
+
+    from footfe.contact import Hard, ContactPair, ElasticFoundation, Interaction
+    from footfe.contact.nts import NodeToSurface
+    from footfe.contact.verification import joint_model
+
+    laws = {"foundation": ElasticFoundation(1.01, stop_stiffness=100.0),
+            "rounded": ElasticFoundation(1.01, stop_stiffness=100.0, smoothing=0.1), "hard": Hard(stiffness=50.0)}
+    m = joint_model(gap0=0.2, gap1=0.6, law=laws[law])
+    pair = dataclasses.replace(m.contact_pairs[0], small_sliding=small_sliding)
+    c = NodeToSurface(m, pair)
+    rng = np.random.default_rng(3)
+    up = m.nodes[:, 2] > 1.0 + 1e-9
+    u = np.zeros((m.n_nodes, 3))
+    # upper block pushed down into the layer (and past it for the hard law), slid and tilted
+    u[up] = [0.03, -0.02, -0.45 if law != "hard" else -0.25]
+    u[up, 2] += 0.05 * (m.nodes[up, 1] - 0.5)
+    u = (u + rng.normal(scale=2e-3, size=u.shape)).ravel()
+    c.begin_increment(u)
+    f, K, _ = c.evaluate(u, True)
+    assert np.abs(f).sum() > 1e-3  # in contact
+    v = rng.normal(size=u.size)
+    e = 1e-7
+    fd = (c.evaluate(u + e * v, False)[0] - c.evaluate(u - e * v, False)[0]) / (2 * e)
+    err = np.linalg.norm(K @ v - fd) / np.linalg.norm(fd)
+    assert err <= 1e-5, err

@@ -144,6 +144,18 @@ def orient_outward(model: Model, tris: np.ndarray) -> np.ndarray:
     return out
 
 
+def _plane_coordinates(xs: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Barycentric coordinates (m, 3) of the projections of points xs (m, 3) onto the planes of
+    facets v (m, 3, 3), unclamped (they may leave [0, 1] when a point slides past an edge)."""
+    e1, e2, d = v[:, 1] - v[:, 0], v[:, 2] - v[:, 0], xs - v[:, 0]
+    d00, d01, d11 = (e1 * e1).sum(1), (e1 * e2).sum(1), (e2 * e2).sum(1)
+    d20, d21 = (d * e1).sum(1), (d * e2).sum(1)
+    den = d00 * d11 - d01 * d01
+    b1 = (d11 * d20 - d01 * d21) / den
+    b2 = (d00 * d21 - d01 * d20) / den
+    return np.stack([1.0 - b1 - b2, b1, b2], axis=1)
+
+
 def _gap_gradient(X4: np.ndarray) -> np.ndarray:
     """d g / d(x_s, x_1, x_2, x_3) (m, 4, 3) of the signed distance g = (x_s - x_1) . n of a point
     from the plane of facet (x_1, x_2, x_3): [n, -N_1 n, -N_2 n, -N_3 n], N the barycentric
@@ -379,13 +391,22 @@ class NodeToSurface:
             nrm, _ = facet_normals(v[:, 0], v[:, 1], v[:, 2])
             xp = np.einsum("nj,nji->ni", bary, v)
             g = np.where(ok, np.einsum("ni,ni->n", xs - xp, nrm), np.inf)
-            return Projection(tri, bary, nrm, g)
+            # the gap is the distance from the facet's plane; its gradient spreads the force over the
+            # facet by the current (unclamped) projection's coordinates, not the initial ones, or the
+            # force would not be the gradient of the contact energy and the tangent would be off by
+            # 10-45 % (measured on the foot's joints)
+            return Projection(tri, _plane_coordinates(xs, v), nrm, g)
         v = x[self.tris]
         edge = float(np.linalg.norm(v[:, [1, 2, 0]] - v, axis=2).max())
         reach = float(self.reach.max()) if len(self.reach) else 0.0
         radius = reach + (self.h_max if np.isfinite(self.h_max) else 4 * self.h_edge) + edge
         pr = project_points(xs, x, self.tris, k=self.pair.search_candidates, radius=radius, prefer=self._prefer)
         self._prefer = pr.tri
+        # as for small sliding: the force follows the gradient of the plane distance (the search's
+        # clamped closest point differs for points just past a facet's edge)
+        ok = pr.tri >= 0
+        if ok.any():
+            pr.bary[ok] = _plane_coordinates(xs[ok], x[self.tris[pr.tri[ok]]])
         return pr
 
     def _anchor_position(self, tri, bary, x):
