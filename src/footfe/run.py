@@ -6,8 +6,17 @@ Folder layout (DIR):
   mesh/foot.npz, pad.npz the meshes (re-used by ``--resume``), mesh/quality.json
   <case>/results.vtu     all fields (U, RF, S, MISES, LE, truss force/strain, CPRESS, CSHEAR, ...)
   <case>/contact.csv     per slave node contact output; <case>/state.npz the last converged state
-  <case>/summary.json    GRF, TMF, muscle forces, regional plantar metrics, von Mises per metatarsal, ...
-  summary.json           all cases, wall time, provenance
+  <case>/summary.json    GRF, TMF, muscle forces, regional plantar metrics, von Mises per metatarsal,
+                         joint motion per bone, soft-tissue strains under each MTH, solver statistics, ...
+  <case>/plantar.csv, sensor_grid.csv, pressure.png, shear_ap.png, shear_ml.png   plantar maps
+  <case>/joint_motion.csv       rigid motion per bone, absolute and relative to its proximal neighbour
+  <case>/soft_tissue_strain.csv principal log strains / max shear of the tissue under each MTH
+  <case>/results.pvd     ParaView collection of the final state (time = TMF, N)
+  <case>/history.pvd, history/trial_KK.vtu  one frame per converged TMF trial (time = trial number)
+  <case>/measured_*      comparison with a measured pressure recording (results.measured_pressure)
+  results.pvd            every case's final state as one ParaView collection (one part per case)
+  summary.json           all cases, wall time, provenance (versions, hashes of config / inputs /
+                         meshes, solver statistics)
 A case that does not converge writes INCOMPLETE_* files and ``converged: false``.
 """
 
@@ -48,14 +57,74 @@ def phantom_params(cfg: Config):
                          mt1_declination=float(np.clip(25.0 * ph.arch_scale, 10, 35)))
 
 
-def _file_hash(path: Path | None) -> str | None:
+def sha256_of(path: str | Path | None) -> str | None:
+    """SHA-256 (hex) of a file, or of a folder's files (relative names and contents, sorted); None for None."""
     if path is None:
         return None
+    path = Path(path)
+    if not path.exists():
+        return None
     h = hashlib.sha256()
-    paths = sorted(p for p in Path(path).rglob("*") if p.is_file()) if Path(path).is_dir() else [Path(path)]
-    for p in paths:
-        h.update(p.read_bytes())
-    return h.hexdigest()[:16]
+    if path.is_dir():
+        for p in sorted(q for q in path.rglob("*") if q.is_file()):
+            h.update(str(p.relative_to(path)).encode() + b"\0")
+            with p.open("rb") as fh:
+                for block in iter(lambda: fh.read(1 << 20), b""):
+                    h.update(block)
+    else:
+        with path.open("rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                h.update(block)
+    return h.hexdigest()
+
+
+def _git_commit() -> dict:
+    """The footfe source checkout's commit and whether tracked files differ from it (None outside git)."""
+    import subprocess
+
+    src = Path(__file__).resolve().parent
+    try:
+        head = subprocess.run(["git", "-C", str(src), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10)
+        if head.returncode != 0:
+            return {"commit": None, "modified": None}
+        st = subprocess.run(["git", "-C", str(src), "status", "--porcelain", "--untracked-files=no", "--", str(src)],
+                            capture_output=True, text=True, timeout=20)
+        return {"commit": head.stdout.strip(), "modified": bool(st.stdout.strip()) if st.returncode == 0 else None}
+    except (OSError, subprocess.SubprocessError):
+        return {"commit": None, "modified": None}
+
+
+def provenance(cfg: Config, out: Path, config_text: str, summaries: dict) -> dict:
+    """What produced this results folder: versions, hashes of the resolved config, the inputs and the meshes,
+    and the solver statistics of each case."""
+    import importlib.metadata as md
+    import platform
+    import sys
+    from datetime import datetime, timezone
+
+    packages = {}
+    for pkg in ("numpy", "scipy", "meshio", "pydantic", "matplotlib", "PyYAML", "scikit-sparse", "pygalmesh", "typer"):
+        try:
+            packages[pkg] = md.version(pkg)
+        except md.PackageNotFoundError:
+            packages[pkg] = None
+    mp = cfg.results.measured_pressure
+    return {
+        "footfe_version": __version__,
+        "footfe_git": _git_commit(),
+        "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "config_sha256": hashlib.sha256(config_text.encode()).hexdigest(),
+        "inputs": {
+            "scan": str(cfg.scan) if cfg.scan else "built-in phantom", "scan_sha256": sha256_of(cfg.scan),
+            "label_map": str(cfg.label_map) if cfg.label_map else None, "label_map_sha256": sha256_of(cfg.label_map),
+            "measured_pressure": str(mp.path) if mp else None, "measured_pressure_sha256": sha256_of(mp.path) if mp else None,
+        },
+        "mesh_sha256": {f"mesh/{n}": sha256_of(out / "mesh" / n) for n in ("foot.npz", "pad.npz") if (out / "mesh" / n).exists()},
+        "python": sys.version.split()[0],
+        "platform": platform.platform(),
+        "packages": packages,
+        "solver": {name: s.get("solver_statistics") for name, s in summaries.items()},
+    }
 
 
 def prepare_meshes(cfg: Config, out: Path, log: Callable[[str], None]):
@@ -96,7 +165,9 @@ def case_summary(fm, solver, result, case, cfg: Config, wall: float) -> dict:
     from footfe.anatomy.landmarks import shaft_angle
     from footfe.results.contact import contact_states, contact_totals
     from footfe.results.fields import element_fields
+    from footfe.results.motion import joint_motion
     from footfe.results.plantar import region_masks, regional_metrics
+    from footfe.results.tissue import mth_soft_tissue_strains
 
     model = fm.model
     u = solver.u.reshape(-1, 3)
@@ -126,6 +197,9 @@ def case_summary(fm, solver, result, case, cfg: Config, wall: float) -> dict:
     bone_block = next(b for b in model.solid_blocks if b.name == "BONE")
     leg = np.unique(np.concatenate([bone_block.elements[model.element_sets[n][0][1]].ravel() for n in ("tibia", "fibula")]))
     leg_fixed = np.intersect1d(fm.fixed_nodes, leg)
+    soft = next((b for b in model.solid_blocks if b.name == "SOFT_TISSUE"), None)
+    strains = mth_soft_tissue_strains(model.nodes, soft.elements, fields["SOFT_TISSUE"].log_strain, fm.landmarks)[0] if soft else {}
+    steps = solver.summaries
     support = {"tibia_fibula": rf[leg_fixed].sum(0).tolist(),
                "soft_tissue_cut": rf[np.setdiff1d(fm.fixed_nodes, leg_fixed)].sum(0).tolist(),
                "ground": rf[fm.ground_nodes].sum(0).tolist()}
@@ -145,9 +219,15 @@ def case_summary(fm, solver, result, case, cfg: Config, wall: float) -> dict:
         "trusses": trusses,
         "contact_pairs": contact_totals(model),
         "support_reactions_N": support,
-        "increments": sum(s.increments for s in solver.summaries),
-        "iterations": sum(s.iterations for s in solver.summaries),
+        "joint_motion": joint_motion(model.nodes, u, fm.landmarks.bone_nodes, frame),
+        "soft_tissue_strain_under_mth": strains,
+        "increments": sum(s.increments for s in steps),
+        "iterations": sum(s.iterations for s in steps),
         "wall_time_s": round(wall, 2),
+        "solver_statistics": {"steps": len(steps), "converged_steps": sum(bool(s.converged) for s in steps),
+                              "increments": sum(s.increments for s in steps), "iterations": sum(s.iterations for s in steps),
+                              "cutbacks": sum(s.cutbacks for s in steps), "solve_wall_time_s": round(sum(s.wall_time for s in steps), 2),
+                              "case_wall_time_s": round(wall, 2), "linear_solver": cfg.solver.backend},
     }
 
 
@@ -156,8 +236,8 @@ def run(cfg: Config, out: Path | None = None, resume: bool = False, overwrite: b
     """Run every loading case of ``cfg`` and write the results folder. Returns the summary."""
     from footfe.model.build import build_foot_model
     from footfe.model.targeting import find_tmf
-    from footfe.results.contact import write_contact_results
-    from footfe.results.fields import write_results
+    from footfe.results.contact import point_fields, write_contact_results
+    from footfe.results.fields import write_pvd, write_results
     from footfe.solver.newton import NewtonSolver, SolverOptions
 
     t_start = time.perf_counter()
@@ -168,7 +248,17 @@ def run(cfg: Config, out: Path | None = None, resume: bool = False, overwrite: b
     if overwrite and out.exists() and not resume:
         shutil.rmtree(out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "config.yaml").write_text(yaml.safe_dump(json.loads(cfg.model_dump_json()), sort_keys=False))
+    config_text = yaml.safe_dump(json.loads(cfg.model_dump_json()), sort_keys=False)
+    (out / "config.yaml").write_text(config_text)
+    measured = None
+    mp = cfg.results.measured_pressure
+    if mp is not None:  # read it now: a bad file should stop the run before the solve, not after
+        from footfe.results.measured import read_measured
+
+        measured = read_measured(mp.path, mp.format, mp.pitch, mp.units, mp.frame)
+        log(f"measured pressure: {mp.path} ({mp.format}, {measured.pressure_kPa.shape[0]} x {measured.pressure_kPa.shape[1]} "
+            f"sensors of {measured.row_pitch_mm:g} x {measured.col_pitch_mm:g} mm, {measured.force_N:.1f} N"
+            + (f", frame {measured.frame} of {measured.n_frames})" if measured.frame is not None else ")"))
     foot, pad = prepare_meshes(cfg, out, log)
     fm = build_foot_model(foot, pad, cfg)
     log(f"model: {fm.model.n_nodes} nodes, " + ", ".join(f"{k} {v}" for k, v in fm.info["tets"].items())
@@ -205,8 +295,13 @@ def run(cfg: Config, out: Path | None = None, resume: bool = False, overwrite: b
         if u0 is not None:
             solver.f_prev = fm.loads(tmf0, case.muscle_scale).vector(fm.model.n_dof)
 
-        def save_state(tmf, grf, solver=solver, cdir=cdir):
+        trials: list[dict] = []  # the converged load history, for history.pvd
+
+        def save_state(tmf, grf, solver=solver, cdir=cdir, trials=trials):
             np.savez(cdir / "state.npz", u=solver.u, tmf=tmf)
+            if cfg.results.history_vtu != "none":
+                trials.append({"tmf": float(tmf), "grf_z": float(grf[2]), "u": solver.u.copy(),
+                               "rf": solver.reactions().copy(), "contact": point_fields(fm.model)})
 
         fm.initial_increment = cfg.solver.initial_increment
         result = find_tmf(fm, solver, cfg.loading.target_grf, cfg.loading.grf_tolerance, case.muscle_scale,
@@ -221,14 +316,33 @@ def run(cfg: Config, out: Path | None = None, resume: bool = False, overwrite: b
         summary["convergence"] = [{"step": r.step, "increment": r.increment, "time": r.time, "dt": r.dt,
                                    "converged": r.converged, "residuals_N": r.residuals} for r in solver.history]
         write_plantar_outputs(fm, solver, cdir, cfg)
-        write_results(fm.model, sol, cdir, extra=summary)
-        write_contact_results(fm.model, cdir, prefix="" if sol.converged else "INCOMPLETE_")
+        if measured is not None:
+            summary["measured_comparison"] = measured_comparison(cdir, measured, mp, log)
+        prefix = "" if sol.converged else "INCOMPLETE_"
+        summary["paraview"] = write_history(fm, cdir, trials, cfg.results.history_vtu)
+        summary["paraview"]["final"] = f"{prefix}results.vtu"
+        summary["paraview"]["collection"] = "results.pvd"
+        write_results(fm.model, sol, cdir, extra=summary, extra_cell_data={"UNDER_MTH": {"SOFT_TISSUE": soft_tissue_regions(fm)}},
+                      field_data={"TMF_N": result.tmf, "GRF_Z_N": float(result.grf[2])})
+        write_contact_results(fm.model, cdir, prefix=prefix)
+        write_pvd(cdir / "results.pvd", [{"file": cdir / f"{prefix}results.vtu", "timestep": result.tmf, "name": case.name}])
+        write_case_tables(summary, cdir)
         summaries[case.name] = summary
         log(format_case_table(summary))
+    parts = []
+    for name in summaries:
+        vtu = next((out / name / f for f in ("results.vtu", "INCOMPLETE_results.vtu") if (out / name / f).exists()), None)
+        if vtu is not None:
+            parts.append({"file": vtu, "timestep": 0.0, "part": len(parts), "name": name})
+    if parts:
+        write_pvd(out / "results.pvd", parts)
+    prov = provenance(cfg, out, config_text, summaries)
     total = {
         "footfe_version": __version__,
         "resolution": cfg.resolution,
-        "input": {"scan": str(cfg.scan) if cfg.scan else "built-in phantom", "scan_sha256": _file_hash(cfg.scan)},
+        "input": {"scan": prov["inputs"]["scan"], "scan_sha256": prov["inputs"]["scan_sha256"]},
+        "provenance": prov,
+        "paraview": "results.pvd" if parts else None,
         "cases": summaries,
         "wall_time_s": round(time.perf_counter() - t_start, 1),
         "peak_memory_MB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss // 1024,
@@ -237,6 +351,72 @@ def run(cfg: Config, out: Path | None = None, resume: bool = False, overwrite: b
     (out / "summary.json").write_text(json.dumps(total, indent=2))
     log(f"done in {total['wall_time_s']} s, peak memory {total['peak_memory_MB']} MB; results in {out}/")
     return total
+
+
+def soft_tissue_regions(fm) -> np.ndarray:
+    """Per soft-tissue tet: k when it lies under MTHk (footfe.results.tissue), else 0."""
+    from footfe.results.tissue import mth_masks
+
+    soft = next((b for b in fm.model.solid_blocks if b.name == "SOFT_TISSUE"), None)
+    if soft is None:
+        return np.zeros(0, np.int64)
+    region = np.zeros(len(soft.elements), np.int64)
+    for k, m in enumerate(mth_masks(fm.model.nodes, soft.elements, fm.landmarks).values(), start=1):
+        region[m & (region == 0)] = k
+    return region
+
+
+def write_history(fm, cdir: Path, trials: list[dict], mode: str) -> dict:
+    """history/trial_KK.vtu per converged TMF trial and history.pvd (time = trial number, the load
+    history's step time; field data TMF_N and GRF_Z_N). ``mode``: none, point (U, RF, contact point
+    data) or full (also the element fields). Returns the file names for the summary."""
+    from footfe.results.fields import write_pvd, write_vtu
+
+    hdir = cdir / "history"
+    if hdir.exists():
+        shutil.rmtree(hdir)  # a previous attempt's frames (resume): the history restarts with this solve
+    if mode == "none" or not trials:
+        if (cdir / "history.pvd").exists():
+            (cdir / "history.pvd").unlink()
+        return {"history": None, "history_frames": []}
+    hdir.mkdir()
+    region = soft_tissue_regions(fm) if mode == "full" else None
+    frames = []
+    for k, t in enumerate(trials, start=1):
+        path = hdir / f"trial_{k:02d}.vtu"
+        write_vtu(fm.model, t["u"], t["rf"], path, cell_fields=mode == "full", extra_point_data=t["contact"],
+                  extra_cell_data={"UNDER_MTH": {"SOFT_TISSUE": region}} if region is not None else None,
+                  field_data={"TMF_N": t["tmf"], "GRF_Z_N": t["grf_z"], "TRIAL": k})
+        frames.append({"trial": k, "tmf_N": t["tmf"], "grf_z_N": t["grf_z"], "file": f"history/{path.name}"})
+    write_pvd(cdir / "history.pvd", [{"file": hdir / Path(f["file"]).name, "timestep": f["trial"],
+                                      "name": f"trial {f['trial']}: TMF {f['tmf_N']:.1f} N"} for f in frames])
+    return {"history": "history.pvd", "history_frames": frames}
+
+
+def measured_comparison(cdir: Path, measured, mp, log) -> dict | None:
+    """Compare the case's sensor grid with the measured recording (footfe.results.measured); the summary part."""
+    from footfe.results.measured import compare_with_measured
+
+    if not (cdir / "sensor_grid.csv").exists():
+        log(f"  measured pressure: {cdir.name} has no sensor grid (no foot-pad contact): not compared")
+        return None
+    res = compare_with_measured(cdir, measured, mirror=mp.mirror, threshold_kPa=mp.threshold_kPa)
+    a, t = res["alignment"], res["totals"]
+    log(f"  measured pressure: rotation {a['angle_deg']:.1f} deg{' (mirrored)' if a['mirrored'] else ''}, RMSE "
+        f"{t['rmse_kPa']:.1f} kPa, peak {t['simulated_peak_kPa']:.0f} (model) / {t['measured_peak_kPa']:.0f} (measured) kPa")
+    return {"file": "measured_comparison.json", "measured": res["measured"],
+            "alignment": {k: v for k, v in a.items() if k != "candidates"}, "totals": t, "regions": res["regions"]}
+
+
+def write_case_tables(summary: dict, cdir: Path) -> None:
+    """joint_motion.csv and soft_tissue_strain.csv from a case summary."""
+    from footfe.results.motion import write_joint_motion_csv
+    from footfe.results.tissue import write_strain_csv
+
+    if summary.get("joint_motion"):
+        write_joint_motion_csv(summary["joint_motion"], cdir / "joint_motion.csv")
+    if summary.get("soft_tissue_strain_under_mth"):
+        write_strain_csv(summary["soft_tissue_strain_under_mth"], cdir / "soft_tissue_strain.csv")
 
 
 def write_plantar_outputs(fm, solver, cdir: Path, cfg: Config) -> None:
@@ -283,6 +463,15 @@ def format_case_table(s: dict) -> str:
         lines.append("  support reactions Fz (N): " + ", ".join(f"{k} {v[2]:.1f}" for k, v in sr.items()))
     lines.append("  von Mises (peak / 99th pct, MPa): " + ", ".join(
         f"MT{k[-1]} {v['peak_MPa']:.2f}/{v['p99_MPa']:.2f}" for k, v in s["von_mises_metatarsals"].items()))
+    st = s.get("soft_tissue_strain_under_mth") or {}
+    if st:
+        lines.append("  soft tissue under MTH1-5, max shear log strain p95 / peak: " + ", ".join(
+            f"{v['max_shear_p95']:.3f}/{v['max_shear_peak']:.3f}" for v in st.values()))
+    jm = s.get("joint_motion") or {}
+    if jm:
+        lines.append("  MTP1-5 relative dorsiflexion (deg): " + ", ".join(
+            f"{jm[f'proximal_phalanx{k}']['relative']['rotation_deg']['dorsiflexion']:.2f}" for k in range(1, 6)
+            if jm.get(f"proximal_phalanx{k}", {}).get("relative")))
     a = s["metatarsal2_angle_deg"]
     lines.append(f"  metatarsal 2 angle: {a['initial']:.1f} -> {a['loaded']:.1f} deg (thesis 25 -> 26.8);  wall {s['wall_time_s']} s")
     return "\n".join(lines)

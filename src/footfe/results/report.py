@@ -17,11 +17,11 @@ IN_VIVO = {
 }
 
 
-def _img(path: Path) -> str:
+def _img(path: Path, width: str = "32%") -> str:
     if not path.exists():
         return "<p><em>(no picture)</em></p>"
     data = base64.b64encode(path.read_bytes()).decode()
-    return f'<img alt="{html.escape(path.stem)}" src="data:image/png;base64,{data}" style="max-width:32%">'
+    return f'<img alt="{html.escape(path.stem)}" src="data:image/png;base64,{data}" style="max-width:{width}">'
 
 
 def _table(rows: list[list], head: list[str]) -> str:
@@ -51,6 +51,86 @@ def _convergence_svg(conv: list[dict]) -> str:
     return (f'<svg class="convergence" width="{w}" height="{h}" style="border:1px solid #ccc">'
             f'<polyline fill="none" stroke="#1f77b4" points="{coords}"/></svg>'
             f"<p>max |R| per Newton iteration (N), log scale from {min(pts):.1e} to {max(pts):.1e}; {len(pts)} iterations</p>")
+
+
+def _joint_motion(jm: dict) -> str:
+    if not jm:
+        return "<p><em>(no joint motion recorded)</em></p>"
+    rows = []
+    for b, m in jm.items():
+        t = m["translation_mm"]
+        rel = m.get("relative") or {}
+        rr = rel.get("rotation_deg", {})
+        rows.append([b, m.get("proximal") or "-", t["anterior"], t["lateral"], t["superior"], m["rotation_deg"]["angle"],
+                     rr.get("angle", "-"), rr.get("dorsiflexion", "-"), rr.get("inversion", "-"), rr.get("adduction", "-"),
+                     m["residual_rms_mm"]])
+    return ("<p>Rigid motion fitted to each bone's nodes (least squares). Translation: the bone centroid's displacement "
+            "along the foot frame (mm). Rotations (deg) relative to the proximal neighbour, as rotation-vector components: "
+            "dorsiflexion + / plantarflexion -, inversion + / eversion -, adduction + / abduction -. Residual: rms "
+            "non-rigid deformation of the bone (mm).</p>"
+            + _table(rows, ["bone", "proximal", "d anterior (mm)", "d lateral (mm)", "d superior (mm)", "rotation (deg)",
+                            "rel. rotation (deg)", "rel. dorsiflexion", "rel. inversion", "rel. adduction", "residual rms (mm)"]))
+
+
+def _tissue(st: dict) -> str:
+    if not st:
+        return "<p><em>(no soft-tissue strains recorded)</em></p>"
+    rows = [[r, s["elements"], s["volume_mm3"], s["max_principal_peak"], s["max_principal_p95"], s["min_principal_min"],
+             s["min_principal_p5"], s["max_shear_peak"], s["max_shear_p95"]] for r, s in st.items()]
+    return ("<p>Logarithmic strains of the soft-tissue tets under each metatarsal head (the column within the head's "
+            "footprint, below its centre); percentiles volume-weighted; max shear = (e1 - e3) / 2.</p>"
+            + _table(rows, ["region", "tets", "volume (mm3)", "max principal peak", "max principal p95", "min principal min",
+                            "min principal p5", "max shear peak", "max shear p95"]))
+
+
+def _measured(cdir: Path) -> str:
+    f = cdir / "measured_comparison.json"
+    if not f.exists():
+        return ""
+    res = json.loads(f.read_text())
+    a, t, m = res["alignment"], res["totals"], res["measured"]
+    head = (f"<p>{html.escape(str(m['file']))} ({html.escape(str(m['format']))}, {m['shape'][0]} x {m['shape'][1]} sensors of "
+            f"{m['row_pitch_mm']:.4g} x {m['col_pitch_mm']:.4g} mm" + (f", frame {html.escape(str(m['frame']))}" if m.get("frame") is not None else "")
+            + f"), aligned by a rotation "
+            f"of {a['angle_deg']:.2f} deg and a translation of ({a['translation_mm'][0]:.1f}, {a['translation_mm'][1]:.1f}) mm"
+            f"{', mirrored' if a['mirrored'] else ''}; resampled to the simulated grid conserving force. Differences are "
+            f"simulated - measured; loaded cells: either pressure above {res['threshold_kPa']:g} kPa.</p>")
+    keys = ["simulated_peak_kPa", "measured_peak_kPa", "simulated_force_N", "measured_force_N", "simulated_contact_area_mm2",
+            "measured_contact_area_mm2", "rmse_kPa"]
+    totals = _table([["RMSE (kPa)", t["rmse_kPa"]], ["RMSE / measured peak", t["nrmse_of_measured_peak"]],
+                     ["correlation", t["correlation"]], ["centre-of-pressure offset (mm)", t["cop_offset_mm"]],
+                     ["force outside the simulated grid (N)", res["force_outside_grid_N"]]], ["quantity", "value"])
+    regions = _table([[r, *(s[k] for k in keys)] for r, s in [("total", t), *res["regions"].items()]],
+                     ["region", "model peak (kPa)", "measured peak (kPa)", "model force (N)", "measured force (N)",
+                      "model area (mm2)", "measured area (mm2)", "RMSE (kPa)"])
+    return ("<h3 id='measured'>Comparison with measured plantar pressure</h3>" + head + totals + regions
+            + _img(cdir / "measured_error.png", "100%"))
+
+
+def _paraview(cdir: Path) -> str:
+    files = [p.name for p in (cdir / "results.pvd", cdir / "history.pvd") if p.exists()]
+    if not files:
+        return ""
+    frames = len(list((cdir / "history").glob("trial_*.vtu"))) if (cdir / "history").exists() else 0
+    return (f"<p class='paraview'>ParaView: {', '.join(html.escape(f) for f in files)}"
+            + (f" (load history: {frames} converged TMF trials, time = trial number)" if frames else "") + "</p>")
+
+
+def _provenance(p: dict) -> str:
+    if not p:
+        return ""
+    git = p.get("footfe_git") or {}
+    rows = [["footfe", f"{p.get('footfe_version')}" + (f" (git {git['commit'][:12]}{', modified' if git.get('modified') else ''})"
+                                                      if git.get("commit") else "")],
+            ["created (UTC)", p.get("created_utc")], ["python", p.get("python")], ["platform", p.get("platform")],
+            *[[k, v] for k, v in (p.get("packages") or {}).items()],
+            ["config.yaml sha256", p.get("config_sha256")],
+            *[[k, v] for k, v in (p.get("inputs") or {}).items() if v is not None],
+            *[[f"{k} sha256", v] for k, v in (p.get("mesh_sha256") or {}).items()]]
+    solver = _table([[c, s.get("steps"), s.get("increments"), s.get("iterations"), s.get("cutbacks"), s.get("solve_wall_time_s")]
+                     for c, s in (p.get("solver") or {}).items() if s],
+                    ["case", "steps (TMF trials)", "increments", "iterations", "cutbacks", "solve wall time (s)"])
+    return "<h2 id='provenance'>Provenance</h2>" + _table(rows, ["item", "value"]) + "<h3>Solver statistics</h3>" + solver
 
 
 def build_report(out_dir: str | Path) -> Path:
@@ -104,12 +184,18 @@ def build_report(out_dir: str | Path) -> Path:
             "<h3>Bone stresses</h3>",
             _table([[k, v["peak_MPa"], v["p99_MPa"]] for k, v in cs["von_mises_metatarsals"].items()],
                    ["bone", "peak von Mises (MPa)", "99th percentile (MPa)"]),
+            "<h3 id='joint-motion'>Joint motion per bone</h3>", _joint_motion(cs.get("joint_motion", {})),
+            "<h3 id='soft-tissue'>Plantar soft-tissue strains under the metatarsal heads</h3>",
+            _tissue(cs.get("soft_tissue_strain_under_mth", {})),
+            _measured(cdir),
             "<h3>Ligaments, fascia, tendons</h3>",
             _table([[k, v["max_force_N"], v["max_strain"], v["compressed_members"]] for k, v in cs.get("trusses", {}).items()],
                    ["structure", "max force (N)", "max strain", "members shortened (carry 0)"]),
             "<h3 id='convergence'>Convergence</h3>", _convergence_svg(cs.get("convergence", [])),
             _table([[t["tmf_N"], t["grf_z_N"]] for t in cs.get("tmf_history", [])], ["TMF trial (N)", "vertical GRF (N)"]),
+            _paraview(cdir),
         ]
+    parts.append(_provenance(total.get("provenance", {})))
     parts.append("</body></html>")
     path = out / "report.html"
     path.write_text("\n".join(parts))
