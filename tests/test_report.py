@@ -106,6 +106,8 @@ def test_compare_tabulates_differences(tmp_path):
     assert r.exit_code == 0, r.output
     line = next(l for l in r.output.splitlines() if l.startswith("MTH2 peak pressure"))
     assert "30.000" in line and "+10.0%" in line
+    assert any(l.startswith("MTP2 rel. dorsiflexion (deg)") and "12.340" in l for l in r.output.splitlines())
+    assert any(l.startswith("MTH5 tissue max shear p95") and "0.15000" in l for l in r.output.splitlines())
     bad = CliRunner().invoke(app, ["report", str(tmp_path / "missing")])
     assert bad.exit_code != 0 and "summary.json" in bad.output
 

@@ -23,6 +23,18 @@ def _rows(s: dict) -> dict[str, float]:
         out[f"{r} force (N)"] = m["force_N"]
     for k, v in s.get("von_mises_metatarsals", {}).items():
         out[f"{k} von Mises p99 (MPa)"] = v["p99_MPa"]
+    for k, v in (s.get("soft_tissue_strain_under_mth") or {}).items():
+        out[f"{k} tissue max shear p95"] = v["max_shear_p95"]
+        out[f"{k} tissue min principal p5"] = v["min_principal_p5"]
+    jm = s.get("joint_motion") or {}
+    for bone, label in [("talus", "ankle (talus/tibia)"), ("calcaneus", "subtalar (calcaneus/talus)"),
+                        *[(f"metatarsal{k}", f"TMT{k}") for k in range(1, 6)], *[(f"proximal_phalanx{k}", f"MTP{k}") for k in range(1, 6)]]:
+        rel = (jm.get(bone) or {}).get("relative")
+        if rel:
+            out[f"{label} rel. dorsiflexion (deg)"] = rel["rotation_deg"]["dorsiflexion"]
+    mc = s.get("measured_comparison")
+    if mc:
+        out["RMSE vs measured (kPa)"] = mc["totals"]["rmse_kPa"]
     return out
 
 
@@ -36,11 +48,12 @@ def compare_runs(a: Path, b: Path) -> str:
     lines = []
     for na, nb in pairs:
         ra, rb = _rows(sa[na]), _rows(sb[nb])
-        lines += [f"{a}/{na}  vs  {b}/{nb}", f"{'quantity':36s} {'A':>10s} {'B':>10s} {'B - A':>10s} {'change':>8s}"]
+        lines += [f"{a}/{na}  vs  {b}/{nb}", f"{'quantity':40s} {'A':>10s} {'B':>10s} {'B - A':>10s} {'change':>8s}"]
         for k in ra:
             if k in rb:
                 d = rb[k] - ra[k]
                 rel = f"{d / ra[k]:+.1%}" if abs(ra[k]) > 1e-12 else ""
-                lines.append(f"{k:36s} {ra[k]:10.3f} {rb[k]:10.3f} {d:10.3f} {rel:>8s}")
+                fmt = ".3f" if max(abs(ra[k]), abs(rb[k])) >= 1 or ra[k] == rb[k] == 0 else ".5f"
+                lines.append(f"{k:40s} {ra[k]:10{fmt}} {rb[k]:10{fmt}} {d:10{fmt}} {rel:>8s}")
         lines.append("")
     return "\n".join(lines)
