@@ -96,6 +96,8 @@ def test_chain_of_two_motions_gives_the_relative_motion(frame):
     assert rel["rotation_deg"]["angle"] == pytest.approx(12.0, abs=1e-9)
     assert rel["rotation_deg"]["dorsiflexion"] == pytest.approx(12.0, abs=1e-9)
     assert abs(rel["rotation_deg"]["inversion"]) <= 1e-9 and abs(rel["rotation_deg"]["adduction"]) <= 1e-9
+    ax = np.asarray(rel["rotation_deg"]["axis"])  # +-lateral: (0, +-1, 0) along (anterior, lateral, superior)
+    np.testing.assert_allclose(np.abs(ax), [0, 1, 0], atol=1e-9)
     dc = (X[ch] @ RB.T + tB).mean(0) - X[ch].mean(0)  # B's centroid displacement
     np.testing.assert_allclose([rel["translation_mm"][k] for k in ("anterior", "lateral", "superior")],
                                [dc @ frame.anterior, dc @ frame.lateral, dc @ frame.superior], atol=1e-9)

@@ -10,9 +10,9 @@ Reported per bone (mm, deg):
 
 * ``translation_mm``: displacement of the bone's node centroid, as components along the foot frame's
   anterior, lateral and superior axes (footfe.anatomy.landmarks.FootFrame), and its length;
-* ``rotation_deg``: the helical angle of R and its axis (unit, foot frame components), and the
-  rotation-vector (attitude vector, Woltring 1994, J Biomech 27:1399) components about the foot
-  frame axes with anatomical signs, the same for a left and a right foot: ``dorsiflexion`` about the
+* ``rotation_deg``: the helical angle of R and its axis (unit; components along anterior, lateral,
+  superior), and the rotation-vector (attitude vector, Woltring 1994, J Biomech 27:1399)
+  components about the foot frame axes with anatomical signs, the same for a left and a right foot: ``dorsiflexion`` about the
   lateral axis (+ = the distal end up; - = plantarflexion), ``inversion`` about the anterior axis
   (+ = the plantar surface turns medially; - = eversion), ``adduction`` about the superior axis
   (+ = the distal end moves medially, internal rotation; - = abduction). The components are
@@ -150,7 +150,12 @@ def joint_motion(nodes: np.ndarray, u: np.ndarray, bone_nodes: dict[str, np.ndar
     disp_rel = t_rel @ E
     theta = np.degrees(np.linalg.norm(rv, axis=1))
     theta_rel = np.degrees(np.linalg.norm(rv_rel, axis=1))
-    axis = (rv / np.where(np.linalg.norm(rv, axis=1) > 0, np.linalg.norm(rv, axis=1), 1.0)[:, None]) @ E
+
+    def unit_axis(v):  # helical axes along (anterior, lateral, superior); zero for no rotation
+        n = np.linalg.norm(v, axis=1)
+        return (v / np.where(n > 0, n, 1.0)[:, None]) @ E
+
+    axis, axis_rel = unit_axis(rv), unit_axis(rv_rel)
 
     def tr(v):
         return {"anterior": float(v[0]), "lateral": float(v[1]), "superior": float(v[2]), "magnitude": float(np.linalg.norm(v))}
@@ -168,7 +173,8 @@ def joint_motion(nodes: np.ndarray, u: np.ndarray, bone_nodes: dict[str, np.ndar
             "centroid_mm": [float(v) for v in frame.local(cX[i])],
             "translation_mm": tr(disp[i]),
             "rotation_deg": {**rot(theta[i], ang[i]), "axis": [float(v) for v in axis[i]]},
-            "relative": {"translation_mm": tr(disp_rel[i]), "rotation_deg": rot(theta_rel[i], ang_rel[i])} if has[i] else None,
+            "relative": {"translation_mm": tr(disp_rel[i]),
+                         "rotation_deg": {**rot(theta_rel[i], ang_rel[i]), "axis": [float(v) for v in axis_rel[i]]}} if has[i] else None,
         }
     return out
 
