@@ -8,7 +8,6 @@ from types import SimpleNamespace
 
 import meshio
 import numpy as np
-import pytest
 import scipy
 
 from footfe.materials import material_from_dict

@@ -64,7 +64,7 @@ def placed(angle, mirrored, nr, nc, ar, ac, offset=(1.3, -2.1)):
 
 
 def test_field_is_inside_the_simulated_grid():
-    sim, xe, ye = sim_grid()
+    sim, _, _ = sim_grid()
     exact = sum(a * 2 * math.pi * sx * sy for _, _, sx, sy, a in PADS) * 1e-3  # N
     assert sim.sum() * PITCH**2 * 1e-3 == pytest.approx(exact, rel=1e-5)
 

@@ -46,7 +46,7 @@ def test_residual_is_the_non_rigid_part():
     X = c + grid * np.array([3.0, 1.0, 0.5])
     U = np.diag([1.02, 0.99, 1.0])
     x = c + (X - c) @ U.T
-    R, t, rms, rmax, _ = fit_rigid_motions(X, x, np.zeros(len(X), int))
+    R, _, rms, rmax, _ = fit_rigid_motions(X, x, np.zeros(len(X), int))
     np.testing.assert_allclose(R[0], np.eye(3), atol=1e-12)
     expect = np.sqrt(np.mean(np.sum(((X - c) @ (U - np.eye(3)).T) ** 2, axis=1)))
     assert rms[0] == pytest.approx(expect, rel=1e-12)
@@ -122,8 +122,8 @@ def test_signs_of_inversion_and_adduction_on_both_feet():
         b = sets["calcaneus"]
         c = X[b].mean(0)
         for name, axis, check in [
-            ("inversion", frame.anterior, lambda d: (d(c + 10 * frame.lateral) @ frame.superior) < 0),
-            ("adduction", frame.superior, lambda d: (d(c + 10 * frame.anterior) @ frame.lateral) < 0),
+            ("inversion", frame.anterior, lambda d, c=c, f=frame: (d(c + 10 * f.lateral) @ f.superior) < 0),
+            ("adduction", frame.superior, lambda d, c=c, f=frame: (d(c + 10 * f.anterior) @ f.lateral) < 0),
         ]:
             for sign in (1.0, -1.0):
                 R = rodrigues(axis, sign * 5.0)
@@ -133,7 +133,7 @@ def test_signs_of_inversion_and_adduction_on_both_feet():
                 ang = jm["calcaneus"]["rotation_deg"][name]
                 assert abs(ang) == pytest.approx(5.0, abs=1e-9)
 
-                def disp(p, R=R):
+                def disp(p, R=R, c=c):
                     return R @ (p - c) + c - p
                 assert (ang > 0) == bool(check(disp)), (name, sign, frame.lateral)
 

@@ -118,7 +118,7 @@ def read_field_data(path: str | Path) -> dict[str, float]:
 
     with open(path, "rb") as fh:
         head = fh.read(1 << 16).decode("latin-1")
-    m = re.search(r"<FieldData>(.*?)</FieldData>", head, re.S)
+    m = re.search(r"<FieldData>(.*?)</FieldData>", head, re.DOTALL)
     if m is None:
         return {}
     return {name: float(v) for name, v in re.findall(r'<DataArray[^>]*Name="([^"]+)"[^>]*>\s*([^<\s]+)\s*</DataArray>', m.group(1))}

@@ -405,8 +405,7 @@ def _moments(points: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, float]:
     c = (points * w[:, None]).sum(0) / W
     d = points - c
     cov = np.einsum("n,ni,nj->ij", w, d, d) / W
-    evals, evecs = np.linalg.eigh(cov)
-    v = evecs[:, -1]
+    v = np.linalg.eigh(cov)[1][:, -1]
     return c, math.atan2(v[1], v[0])
 
 

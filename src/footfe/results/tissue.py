@@ -87,7 +87,7 @@ def strain_statistics(principal: np.ndarray, volume: np.ndarray) -> dict[str, fl
     e1, e3 = principal[:, 0], principal[:, 2]
     g = 0.5 * (e1 - e3)
     return {
-        "elements": int(len(principal)),
+        "elements": len(principal),
         "volume_mm3": float(volume.sum()),
         "max_principal_peak": float(e1.max()),
         "max_principal_p95": weighted_percentile(e1, volume, 95),
