@@ -207,7 +207,7 @@ class ElasticFoundation(NormalLaw):
         return p, dp
 
     def reach(self, t_c):
-        return np.asarray(t_c, float)
+        return np.asarray(t_c, float) + 0.5 * self.smoothing  # the rounding carries pressure from t_c + w/2
 
     def uses_thickness(self) -> bool:
         return True
