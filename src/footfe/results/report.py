@@ -53,6 +53,14 @@ def _convergence_svg(conv: list[dict]) -> str:
             f"<p>max |R| per Newton iteration (N), log scale from {min(pts):.1e} to {max(pts):.1e}; {len(pts)} iterations</p>")
 
 
+def _fixed(v, digits: int) -> str:
+    """Fixed-point text (no 1e-14 noise in tables of small motions); '-' for a missing value."""
+    if v is None or not isinstance(v, (int, float)):
+        return "-"
+    out = f"{v:.{digits}f}"
+    return out[1:] if out.startswith("-") and float(out) == 0 else out
+
+
 def _joint_motion(jm: dict) -> str:
     if not jm:
         return "<p><em>(no joint motion recorded)</em></p>"
@@ -61,9 +69,10 @@ def _joint_motion(jm: dict) -> str:
         t = m["translation_mm"]
         rel = m.get("relative") or {}
         rr = rel.get("rotation_deg", {})
-        rows.append([b, m.get("proximal") or "-", t["anterior"], t["lateral"], t["superior"], m["rotation_deg"]["angle"],
-                     rr.get("angle", "-"), rr.get("dorsiflexion", "-"), rr.get("inversion", "-"), rr.get("adduction", "-"),
-                     m["residual_rms_mm"]])
+        rows.append([b, m.get("proximal") or "-", *(_fixed(t[k], 3) for k in ("anterior", "lateral", "superior")),
+                     _fixed(m["rotation_deg"]["angle"], 2),
+                     *(_fixed(rr.get(k), 2) for k in ("angle", "dorsiflexion", "inversion", "adduction")),
+                     _fixed(m["residual_rms_mm"], 4)])
     return ("<p>Rigid motion fitted to each bone's nodes (least squares). Translation: the bone centroid's displacement "
             "along the foot frame (mm). Rotations (deg) relative to the proximal neighbour, as rotation-vector components: "
             "dorsiflexion + / plantarflexion -, inversion + / eversion -, adduction + / abduction -. Residual: rms "
