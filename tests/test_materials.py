@@ -402,3 +402,27 @@ def test_truss_abaqus_mapping():
     assert t.abaqus_keywords() == [("*ELASTIC", ["260.0, 0.4"]), ("*NO COMPRESSION", [])]
     with pytest.raises(MaterialError, match="E = 0"):
         TrussElastic(0.0)
+
+
+def test_rounded_tension_only_truss_is_c1_consistent_and_exact_outside_the_band():
+    w = 1e-3
+    t = TrussElastic(260.0, 0.4, smoothing=w)
+    exact = TrussElastic(260.0, 0.4)
+    L0 = np.full(7, 20.0)
+    eps = np.array([-0.01, -w / 2 - 1e-6, -w / 4, 0.0, w / 4, w / 2 + 1e-6, 0.02])
+    L = L0 * (1 + eps)
+    N, k = t.axial_force(L, L0, 18.4)
+    Ne, ke = exact.axial_force(L, L0, 18.4)
+    EA = 260.0 * 18.4
+    outside = np.abs(eps) > w / 2
+    assert np.allclose(N[outside], Ne[outside], rtol=1e-12, atol=1e-12) and np.allclose(k[outside], ke[outside])
+    assert np.isclose(N[3], EA * w / 8) and np.isclose(k[3], EA / 20.0 / 2)  # at L0: E A w / 8, half the slope
+    # dN/dL and the energy's derivative against central differences, across the band
+    Ls = 20.0 * (1 + np.linspace(-2 * w, 2 * w, 81))
+    h = 1e-7
+    fdN = (t.axial_force(Ls + h, 20.0, 18.4)[0] - t.axial_force(Ls - h, 20.0, 18.4)[0]) / (2 * h)
+    fdW = (t.axial_energy(Ls + h, 20.0, 18.4) - t.axial_energy(Ls - h, 20.0, 18.4)) / (2 * h)
+    Nn, kn = t.axial_force(Ls, 20.0, 18.4)
+    assert np.allclose(fdN, kn, rtol=1e-5, atol=1e-3) and np.allclose(fdW, Nn, rtol=1e-6, atol=1e-6)
+    with pytest.raises(MaterialError, match="smoothing"):
+        TrussElastic(260.0, smoothing=0.5)

@@ -37,6 +37,12 @@ class TrussElastic:
     nu: float = 0.3
     no_compression: bool = True
     slack_ratio: float = 0.0
+    #: strain width w over which a tension-only member's kink at L = L0 is rounded (C1):
+    #: N = E A (eps + w/2)^2 / (2 w) for |eps| < w/2, exact outside; 0 = the exact law. Members that
+    #: hover at their slack length flip taut/slack between Newton iterations and make it cycle
+    #: (measured: a tendon slip of the foot model); the price is E A w / 8 at L0 (0.6 N for a
+    #: ligament with w = 1e-3).
+    smoothing: float = 0.0
 
     def __post_init__(self):
         try:
@@ -47,6 +53,8 @@ class TrussElastic:
             raise MaterialError(f"truss Young's modulus E = {E} MPa must be > 0 (ligaments: 260 MPa)")
         if not -1.0 < nu < 0.5:
             raise MaterialError(f"truss Poisson's ratio nu = {nu} must lie in (-1, 0.5)")
+        if not (np.isfinite(float(self.smoothing)) and 0.0 <= float(self.smoothing) < 0.1):
+            raise MaterialError(f"truss smoothing = {self.smoothing} must be a strain width in [0, 0.1) (e.g. 1e-3)")
         if not 0.0 <= r < 1.0:
             raise MaterialError(f"slack_ratio = {r} must be in [0, 1) (e.g. 1e-6 for a tiny slack stiffness)")
         object.__setattr__(self, "E", E)
@@ -71,13 +79,34 @@ class TrussElastic:
         reference lengths L0 (mm) and cross-section area A (mm^2, scalar or per element)."""
         L0 = np.asarray(L0, dtype=float)
         eps = self.strain(L, L0)
+        if self._rounded:
+            EA = self.E * np.asarray(A, dtype=float)
+            w = self.smoothing
+            q = eps + 0.5 * w
+            band = np.abs(eps) < 0.5 * w
+            r = np.where(eps >= 0.5 * w, eps, np.where(band, q * q / (2 * w), 0.0))
+            dr = np.where(eps >= 0.5 * w, 1.0, np.where(band, q / w, 0.0))
+            # the slack side keeps slack_ratio of the linear law, as without rounding
+            r = r + self.slack_ratio * np.minimum(eps, 0.0)
+            dr = dr + self.slack_ratio * (eps < 0)
+            return EA * r + 0.0, EA * dr / L0
         EA = self.E * np.asarray(A, dtype=float) * self._factor(eps)
         return EA * eps + 0.0, np.broadcast_to(EA / L0, eps.shape).copy()  # + 0.0: no -0.0
+
+    @property
+    def _rounded(self) -> bool:
+        return self.no_compression and self.smoothing > 0
 
     def axial_energy(self, L, L0, A) -> np.ndarray:
         """Stored energy E A L0 strain^2 / 2 (N mm) per element (compression part scaled like the force)."""
         L0 = np.asarray(L0, dtype=float)
         eps = self.strain(L, L0)
+        if self._rounded:
+            w = self.smoothing
+            q = eps + 0.5 * w
+            e = np.where(eps >= 0.5 * w, 0.5 * eps * eps + w * w / 24, np.where(np.abs(eps) < 0.5 * w, q ** 3 / (6 * w), 0.0))
+            e = e + 0.5 * self.slack_ratio * np.minimum(eps, 0.0) ** 2
+            return self.E * np.asarray(A, dtype=float) * L0 * e
         return 0.5 * self.E * np.asarray(A, dtype=float) * self._factor(eps) * L0 * eps * eps
 
     def small_strain_moduli(self) -> tuple[float, float]:

@@ -13,6 +13,7 @@ drive the forefoot into the pad.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -34,6 +35,17 @@ from footfe.model.model import Boundary, Incrementation, Model, NodalLoads, Soli
 #: small against the 1-3 mm joint closures under load, and it keeps the thousands of joint nodes
 #: that start exactly at the first kink from flipping the tangent between Newton iterations
 JOINT_ROUNDING = 0.1
+
+
+#: strain over which tension-only ligaments, fascia and tendon cables are rounded at their slack
+#: length (materials.truss.TrussElastic.smoothing): 0.1 % (0.02 mm on a 20 mm ligament), 0.6 N
+#: pretension at L0; a member hovering at L0 made Newton cycle (a tendon slip to a lesser toe)
+TRUSS_ROUNDING = 1e-3
+
+#: mm: skin nodes this close to the pad start touching it (ABAQUS ADJUST=, strain-free). The foot
+#: rests on the pad from the start, so the first Newton step already sees the pad's support instead
+#: of driving the unsupported forefoot metres into it
+PAD_ADJUST = 0.5
 
 
 @dataclass
@@ -368,7 +380,7 @@ def build_foot_model(foot, pad, cfg: Config) -> FootModel:
             surfaces[k.upper()] = Surface(k.upper(), v + nf)
         ground = np.unique(pad.surfaces["pad_bottom"]) + nf
         pairs.append(ContactPair("FOOT_PAD", "PLANTAR_SKIN", "PAD_TOP",
-                                 Interaction("SKIN_PAD", Hard(), Coulomb(cfg.friction.mu))))
+                                 Interaction("SKIN_PAD", Hard(), Coulomb(cfg.friction.mu)), adjust=PAD_ADJUST))
     # nodes that only belonged to removed joint-bridging tissue carry nothing: hold them
     used = np.zeros(len(nodes), bool)
     for b in blocks:
@@ -377,6 +389,9 @@ def build_foot_model(foot, pad, cfg: Config) -> FootModel:
         used[t.elements.ravel()] = True
     orphans = np.flatnonzero(~used)
     fixed = np.union1d(fixed, orphans)
+    # tension-only members start exactly at their slack length: round that kink (see TRUSS_ROUNDING)
+    trusses = [dataclasses.replace(t, material=dataclasses.replace(t.material, smoothing=TRUSS_ROUNDING))
+               if getattr(t.material, "no_compression", False) else t for t in trusses]
     model = Model(nodes, blocks, trusses, steps=[], element_sets=elsets, surfaces=surfaces, contact_pairs=pairs,
                   node_sets={"FIXED": fixed, "GROUND": ground, **{k.upper(): v for k, v in foot.node_sets.items()}},
                   heading="footfe push-off model", check_unreferenced=False)

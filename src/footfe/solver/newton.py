@@ -34,6 +34,8 @@ from footfe.solver.linalg import LinearSolver
 @dataclass
 class SolverOptions:
     residual_tol: float = 5e-3  # ABAQUS R_n^alpha
+    residual_tol_slow: float = 2e-2  # ABAQUS R_p^alpha, used after slow_after iterations (I_P = 9)
+    slow_after: int = 9
     displacement_tol: float = 1e-2  # ABAQUS C_n^alpha
     max_iterations: int = 16
     divergence_checks: int = 2  # consecutive residual increases that count as divergence (ABAQUS: 2)
@@ -41,6 +43,7 @@ class SolverOptions:
     growth: float = 1.5
     cutback: float = 0.25
     line_search: bool = True
+    status_refusals: int = 3  # converged iterations a contact status change may refuse per increment
     backend: str = "auto"
     n_threads: int | None = None
     check_constraints: bool = True
@@ -263,7 +266,8 @@ class NewtonSolver:
             f_ext = f_start + (f_end - f_start) * frac
             uc_target = vals_start + (vals_end - vals_start) * frac
             rec = IncrementRecord(step.name, summ.increments + 1, t + dt, dt, 0, False)
-            u_new, ok, f_new = _increment(system, self.lin, part, u, f_ext, dofs_c, uc_target, q_hist, opt, rec)
+            flux = np.union1d(dofs_c, np.flatnonzero(f_ext))
+            u_new, ok, f_new = _increment(system, self.lin, part, u, f_ext, dofs_c, uc_target, q_hist, opt, rec, flux)
             summ.iterations += rec.iterations
             self.history.append(rec)
             if self.on_increment:
@@ -272,7 +276,7 @@ class NewtonSolver:
                 u, f_int = u_new, f_new
                 t += dt
                 summ.increments += 1
-                q_hist.append(_force_scale(f_int))
+                q_hist.append(_force_scale(f_int, flux))
                 easy_streak = easy_streak + 1 if rec.iterations <= opt.easy_iterations else 0
                 if easy_streak >= 2:
                     dt *= opt.growth
@@ -333,13 +337,17 @@ def solve(
     return solver.solution()
 
 
-def _force_scale(f_int: np.ndarray) -> float:
-    a = np.abs(f_int)
+def _force_scale(f_int: np.ndarray, flux_dofs: np.ndarray | None = None) -> float:
+    """ABAQUS's q: the average force magnitude the model carries. Measured over the DOFs where force
+    enters or leaves (loads and reactions, ``flux_dofs``): the assembled internal force of an
+    interior node is the residual itself, ~0 at equilibrium, and averaging over those made q, and
+    with it the tolerance, tiny (0.005 x q ~ 1e-3 N on a foot carrying 600 N)."""
+    a = np.abs(f_int if flux_dofs is None or not len(flux_dofs) else f_int[flux_dofs])
     nz = a[a > 1e-300]
     return float(nz.mean()) if nz.size else 0.0
 
 
-def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt, rec):
+def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt, rec, flux=None):
     """One increment; returns (u, converged, f_int)."""
     free = part.free_dofs
     system.hook("begin_increment", u_conv)
@@ -355,6 +363,8 @@ def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt,
     u[dofs_c] = uc_target
     prev_r = np.inf
     grow = 0
+    refusals = 0
+    res_streak = 0
     for it in range(1, opt.max_iterations + 1):
         rec.iterations = it
         try:
@@ -364,7 +374,10 @@ def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt,
             return u_conv, False, None
         step_u = u.copy()
         try:
-            s, f_int, K = _line_search(system, step_u, delta, free, f_ext, opt, R[free] if it > 1 else None)
+            # the first iteration of an increment with prescribed motion starts from a state whose
+            # residual is not known (the prescribed DOFs just moved); without it, it is R at u_conv
+            searchable = it > 1 or not np.any(du_c)
+            s, f_int, K = _line_search(system, step_u, delta, free, f_ext, opt, R[free] if searchable else None)
         except InvertedElementsError as exc:
             rec.reason = f"iteration {it}: {exc}"
             return u_conv, False, None
@@ -374,15 +387,30 @@ def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt,
         r_max = float(np.abs(R[free]).max()) if len(free) else 0.0
         c_max = float(np.abs(s * delta).max()) if len(free) else 0.0
         du_max = float(np.abs(u - u_conv).max())
-        q = np.mean([*q_hist, _force_scale(f_int)])
+        q = np.mean([*q_hist, _force_scale(f_int, flux)])
         rec.residuals.append(r_max)
         rec.corrections.append(c_max)
         if not np.isfinite(r_max):
             rec.reason = f"iteration {it}: non-finite residual"
             return u_conv, False, None
-        if (r_max <= opt.residual_tol * q and c_max <= opt.displacement_tol * max(du_max, 1e-300)) or r_max <= 1e-13 * max(q, 1e-300) or (q == 0 and r_max == 0):
+        # ABAQUS's R_p: once convergence is slow (past I_P iterations), 0.02 q is accepted
+        tol = opt.residual_tol if it <= opt.slow_after else max(opt.residual_tol, opt.residual_tol_slow)
+        res_ok = r_max <= tol * q
+        res_streak = res_streak + 1 if res_ok else 0
+        # a node cycling between two near-equilibria (a contact point at a facet edge or stick/slip
+        # boundary) keeps the correction large while the residual stays inside the tolerance: once
+        # slow, two consecutive in-tolerance residuals are equilibrium enough (the residual is exact)
+        settled = res_streak >= 2 and it > opt.slow_after
+        if (res_ok and (c_max <= opt.displacement_tol * max(du_max, 1e-300) or settled)) or r_max <= 1e-13 * max(q, 1e-300) or (q == 0 and r_max == 0):
             refusal = system.hook("check_iteration")
-            if refusal is None:
+            # the residual is exact whatever the contact status (penalty laws are continuous), so a
+            # status flip only earns more iterations a few times: points cycling on the stick/slip
+            # or open/closed boundary would otherwise refuse a converged state forever (measured:
+            # a period-4 cycle at |R| = 0.008-0.16 N, far inside the tolerance)
+            refusals = refusals + 1 if refusal is not None else refusals
+            if refusal is None or refusals > opt.status_refusals:
+                if refusal is not None:
+                    rec.reason = f"accepted within tolerance although {refusal[0].lower()}{refusal[1:]}"
                 rec.converged = True
                 system.hook("accept_increment", u)
                 return u, True, f_int
