@@ -73,9 +73,11 @@ def test_anatomy_placed_and_loads_shared_by_pcsa(foot_model):
     # thesis muscle forces at the thesis TMF (Table 2.3.2.2)
     forces = fm.muscle_forces(atlas.THESIS_TMF)
     assert [round(v) for v in forces.values()] == [1620, 267, 130, 81, 91, 193]
-    loads = fm.loads(atlas.THESIS_TMF)
-    f = loads.vector(m.n_dof).reshape(-1, 3)
-    assert np.linalg.norm(f, axis=1).sum() == pytest.approx(atlas.THESIS_TMF, rel=1e-9)
+    # each muscle's load, on its own (two tendons may share a pulley node), sums to its force
+    for mu in fm.muscles:
+        alone = {o.name: 0.0 for o in fm.muscles if o.name != mu.name}
+        f = fm.loads(atlas.THESIS_TMF, alone).vector(m.n_dof).reshape(-1, 3)
+        assert np.linalg.norm(f, axis=1).sum() == pytest.approx(forces[mu.name], rel=1e-9)
     ach = fm.muscles[0]
     assert len(ach.nodes) == 30 and ach.direction[2] > 0.9  # pulls up the leg
     off = fm.loads(1000.0, {"flexor hallucis longus": 0.0, "flexor digitorum longus": 0.0}).vector(m.n_dof)

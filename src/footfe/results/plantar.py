@@ -2,9 +2,9 @@
 
 Each plantar skin node is assigned to the bone nearest to it (distances measured with the vertical
 component down-weighted, so the bone *above* a skin point wins): calcaneus -> heel (medial/lateral
-of the calcaneus centre), metatarsal k from 12 mm behind its head centre forwards, or the
-sesamoids -> MTHk, phalanges of ray 1 ->
-hallux, phalanges of rays 2-5 -> lesser toes, anything else -> midfoot.
+of the calcaneus centre), phalanges of ray 1 -> hallux, phalanges of rays 2-5 -> lesser toes, anything
+else -> midfoot; except that skin inside a metatarsal head's ground-plane footprint (the head from
+12 mm behind its centre forwards, with the sesamoids for MTH1) is that head's region, MTHk.
 Pressures in MPa (reported in kPa in tables), forces N, areas mm^2.
 """
 
@@ -44,22 +44,52 @@ def region_masks(nodes: np.ndarray, skin_nodes: np.ndarray, landmarks, z_weight:
     heel = bone == "calcaneus"
     masks["heel_medial"] = heel & (loc[:, 1] < calc_c[1])
     masks["heel_lateral"] = heel & (loc[:, 1] >= calc_c[1])
+    # each head's footprint: skin inside the ground-plane outline of the head (and, for MTH1, the
+    # sesamoids), whichever bone is nearest in 3-D (with the toes extended, the phalanx bases sit
+    # close in front of and below the heads and would otherwise take the skin under them)
+    inside = np.stack([inside_outline(loc[:, :2], head_footprint(nodes, landmarks, k, head_length)) for k in range(1, 6)])
+    heads = np.array([f.local(landmarks[f"MTH{k}"])[:2] for k in range(1, 6)])
+    d = np.linalg.norm(loc[None, :, :2] - heads[:, None, :], axis=2)
+    owner = np.where(inside.any(axis=0), np.argmin(np.where(inside, d, np.inf), axis=0), -1)
     for k in range(1, 6):
-        # the head's footprint: skin under metatarsal k, no further back than one head length
-        # behind the head centre (the shaft behind it is midfoot)
-        head_x = f.local(landmarks[f"MTH{k}"])[0]
-        distal = (bone == f"metatarsal{k}") & (loc[:, 0] > head_x - head_length)
-        if k == 1:
-            distal |= np.isin(bone, ["sesamoid_medial", "sesamoid_lateral"])
-        masks[f"MTH{k}"] = distal
-    masks["hallux"] = np.isin(bone, ["proximal_phalanx1", "distal_phalanx1"])
-    masks["lesser_toes"] = np.array([b.endswith(("phalanx2", "phalanx3", "phalanx4", "phalanx5")) for b in bone])
+        masks[f"MTH{k}"] = owner == k - 1
+    under_head = owner >= 0
+    masks["hallux"] = np.isin(bone, ["proximal_phalanx1", "distal_phalanx1"]) & ~under_head
+    masks["lesser_toes"] = np.array([b.endswith(("phalanx2", "phalanx3", "phalanx4", "phalanx5")) for b in bone]) & ~under_head
+    masks["heel_medial"] &= ~under_head
+    masks["heel_lateral"] &= ~under_head
     assigned = np.zeros(len(skin_nodes), bool)
     for r in REGIONS:
         if r != "midfoot":
             assigned |= masks[r]
     masks["midfoot"] = ~assigned
     return masks
+
+
+def head_footprint(nodes: np.ndarray, landmarks, k: int, head_length: float = 12.0) -> np.ndarray:
+    """Ground-plane (anterior, lateral) points of metatarsal head k: the metatarsal's nodes no
+    further back than ``head_length`` mm behind the head centre, plus the sesamoids for k = 1."""
+    f = landmarks.frame
+    c = f.local(landmarks[f"MTH{k}"])
+    mt = f.local(np.asarray(nodes, float)[landmarks.bone_nodes[f"metatarsal{k}"]])
+    head = mt[mt[:, 0] >= c[0] - head_length]
+    if k == 1:
+        ses = [landmarks.bone_nodes[s] for s in ("sesamoid_medial", "sesamoid_lateral") if s in landmarks.bone_nodes]
+        if ses:
+            head = np.vstack([head, f.local(np.asarray(nodes, float)[np.concatenate(ses)])])
+    return head[:, :2]
+
+
+def inside_outline(points2: np.ndarray, outline_pts: np.ndarray) -> np.ndarray:
+    """Which 2-D ``points2`` lie inside the convex hull of ``outline_pts`` (boundary included)."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    try:
+        hull = ConvexHull(outline_pts)
+    except QhullError:
+        return np.zeros(len(points2), bool)
+    eq = hull.equations  # a x + b y + c <= 0 inside
+    return np.all(points2 @ eq[:, :2].T + eq[:, 2] <= 1e-9, axis=1)
 
 
 def regional_metrics(state, masks: dict[str, np.ndarray], frame) -> dict[str, dict[str, float]]:

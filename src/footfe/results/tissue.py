@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from footfe.solver.kinematics import voigt_to_sym
+from footfe.results.plantar import head_footprint, inside_outline
 
 STAT_COLUMNS = ["elements", "volume_mm3", "max_principal_peak", "max_principal_p95", "min_principal_min",
                 "min_principal_p5", "max_shear_peak", "max_shear_p95"]
@@ -52,17 +53,6 @@ def weighted_percentile(values: np.ndarray, weights: np.ndarray, q: float) -> fl
     return float(v[min(k, len(v) - 1)])
 
 
-def _inside_hull(points2: np.ndarray, hull_pts: np.ndarray) -> np.ndarray:
-    from scipy.spatial import ConvexHull, QhullError
-
-    try:
-        hull = ConvexHull(hull_pts)
-    except QhullError:
-        return np.zeros(len(points2), bool)
-    eq = hull.equations  # a x + b y + c <= 0 inside
-    return np.all(points2 @ eq[:, :2].T + eq[:, 2] <= 1e-9, axis=1)
-
-
 def mth_masks(nodes: np.ndarray, tets: np.ndarray, landmarks, head_length: float = 12.0) -> dict[str, np.ndarray]:
     """Boolean masks over ``tets`` (reference ``nodes``) of the tissue under MTH1..MTH5 (module docstring)."""
     f = landmarks.frame
@@ -70,13 +60,7 @@ def mth_masks(nodes: np.ndarray, tets: np.ndarray, landmarks, head_length: float
     out = {}
     for k in range(1, 6):
         c = f.local(landmarks[f"MTH{k}"])
-        mt = f.local(nodes[landmarks.bone_nodes[f"metatarsal{k}"]])
-        head = mt[mt[:, 0] >= c[0] - head_length]
-        if k == 1:
-            ses = [landmarks.bone_nodes[s] for s in ("sesamoid_medial", "sesamoid_lateral") if s in landmarks.bone_nodes]
-            if ses:
-                head = np.vstack([head, f.local(nodes[np.concatenate(ses)])])
-        out[f"MTH{k}"] = (cen[:, 2] < c[2]) & _inside_hull(cen[:, :2], head[:, :2])
+        out[f"MTH{k}"] = (cen[:, 2] < c[2]) & inside_outline(cen[:, :2], head_footprint(nodes, landmarks, k, head_length))
     return out
 
 
