@@ -125,3 +125,26 @@ def test_unstable_material_rejected_before_solving():
     st = Step("s", Boundary.fixed(np.repeat(z0, 3), np.tile([0, 1, 2], len(z0))))
     with pytest.raises(MaterialStabilityError, match="block 'c'.*(uniaxial|biaxial|planar|volumetric)"):
         solve(Model(nodes, [SolidBlock("c", tets, bad)], steps=[st]))
+
+
+def test_unsymmetric_tangent_solved_by_gmres_on_the_cholmod_factor_of_its_symmetric_part():
+    """Frictional slip adds a low-rank unsymmetric coupling to a symmetric tangent: GMRES
+    preconditioned by the symmetric part's CHOLMOD factor solves it to the LU answer."""
+    import scipy.sparse as sp
+
+    from footfe.solver import linalg
+
+    if linalg._cholmod is None:
+        pytest.skip("CHOLMOD not installed")
+    rng = np.random.default_rng(0)
+    n = 3000
+    A = sp.random(n, n, density=0.002, random_state=1)
+    Ks = (A @ A.T + 5.0 * sp.eye(n)).tocsc()
+    rows, cols = rng.integers(0, n, 12), rng.integers(0, n, 12)
+    K = (Ks + sp.coo_matrix((rng.normal(size=12), (rows, cols)), shape=(n, n))).tocsc()
+    b = rng.normal(size=n)
+    ls = linalg.LinearSolver()
+    x = ls.solve(K, b, symmetric=False)
+    assert ls.last_backend == "cholmod+gmres"
+    assert np.linalg.norm(K @ x - b) <= 1e-8 * np.linalg.norm(b)
+    assert np.allclose(x, sp.linalg.spsolve(K, b), rtol=1e-7, atol=1e-9)

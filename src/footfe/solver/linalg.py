@@ -59,6 +59,10 @@ class LinearSolver:
         K = sp.csc_matrix(K)
         if K.shape[0] == 0:
             return np.zeros_like(b)
+        if not symmetric and self.backend == "auto" and _cholmod is not None:
+            x = self._preconditioned_gmres(K, b)
+            if x is not None:
+                return x
         use_cholmod = self.backend == "cholmod" or (self.backend == "auto" and _cholmod is not None and symmetric)
         if use_cholmod:
             try:
@@ -81,6 +85,7 @@ class LinearSolver:
                 self._symbolic = _cholmod.analyze(K, mode="auto", ordering_method="default")
                 self._pattern_key = key
             factor = self._symbolic.cholesky(K)
+        self._factor = factor
         x = factor(b)
         # a numerically singular tangent can factorise and return huge, meaningless values: check
         bnorm = np.linalg.norm(b)
@@ -89,6 +94,25 @@ class LinearSolver:
                 "the tangent stiffness is (numerically) singular: the CHOLMOD solution does not satisfy the system; "
                 "some part of the model can move freely (missing boundary condition, slack trusses, open contact)"
             )
+        return x
+
+    def _preconditioned_gmres(self, K: sp.csc_matrix, b: np.ndarray, rtol: float = 1e-10) -> np.ndarray | None:
+        """An unsymmetric tangent that is a symmetric one plus a low-rank coupling (frictional slip:
+        d tau / d p at the few slipping nodes) is solved by GMRES preconditioned with the CHOLMOD
+        factor of its symmetric part: exact in about rank(coupling) + 1 iterations, each one
+        CHOLMOD back-substitution, instead of an LU ~10x slower. None (-> LU) if that fails."""
+        Ks = sp.csc_matrix(0.5 * (K + K.T))
+        try:
+            self._cholmod(Ks, b)  # factorises Ks (kept in self._factor)
+        except (LinearSolverError, _cholmod.CholmodNotPositiveDefiniteError):
+            return None
+        factor = self._factor
+        M = spla.LinearOperator(K.shape, matvec=lambda v: factor(v), dtype=float)
+        bnorm = np.linalg.norm(b)
+        x, info = spla.gmres(K, b, M=M, rtol=rtol, atol=0.0, restart=40, maxiter=3)
+        if info != 0 or not np.all(np.isfinite(x)) or np.linalg.norm(K @ x - b) > 1e-8 * max(bnorm, 1e-300):
+            return None
+        self.last_backend = "cholmod+gmres"
         return x
 
     def _lu(self, K: sp.csc_matrix, b: np.ndarray) -> np.ndarray:
