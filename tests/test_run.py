@@ -38,12 +38,20 @@ def test_run_writes_a_consistent_results_folder(run_dir):
     assert total["converged"]
     s = json.loads((run_dir / "baseline" / "summary.json").read_text())
     assert abs(s["grf_N"]["vertical"] - 2.0) <= 0.15 * 2.0
-    for f in ("results.vtu", "contact.csv", "plantar.csv", "sensor_grid.csv", "pressure.png", "nodal.csv", "state.npz"):
+    for f in ("results.vtu", "contact.csv", "plantar.csv", "sensor_grid.csv", "pressure.png", "nodal.csv", "state.npz",
+              "joint_motion.csv", "soft_tissue_strain.csv", "results.pvd", "history.pvd"):
         assert (run_dir / "baseline" / f).exists(), f
+    assert (run_dir / "results.pvd").exists()
+    prov = total["provenance"]
+    assert len(prov["config_sha256"]) == 64 and prov["footfe_version"]
     # the simulated platform grid carries the foot-pad contact force
     pad = next(p for p in s["contact_pairs"] if p["pair"] == "FOOT_PAD")
     grid = np.loadtxt(run_dir / "baseline" / "sensor_grid.csv", delimiter=",", comments="#")
     assert grid.sum() * 25.0 / 1e3 == pytest.approx(pad["normal_force_N"], rel=0.01)
+    # the muscles' ankle moment is fully accounted for by the parts that carry it to the supports
+    split = s["ankle_moment_split_Nm"]
+    assert split["closure"] <= 0.01 and split["muscles"] > 0
+    assert sum(split["parts"]["PAD"].values()) > 0  # the ground takes part of it
     # tension-only members never push
     assert all(t["max_force_N"] >= 0 for t in s["trusses"].values())
     # global equilibrium: muscle forces + support reactions (incl. ground) balance

@@ -75,7 +75,7 @@ class LoadingConfig(_Strict):
     metatarsal2_angle: float = Field(25.0, ge=0, le=60, description="2nd metatarsal shaft to horizontal, deg")
     mtp_extension: float = Field(20.0, ge=0, le=60, description="metatarsophalangeal extension, deg")
     muscle_shares: Literal["thesis", "delp1990"] = "thesis"
-    joint_clearance: float = Field(2.0, ge=0, description="soft tissue within this distance of both bones of a modelled joint is removed (the joint contact carries that load), mm")
+    joint_clearance: float = Field(4.0, ge=0, description="soft tissue within this distance of both bones of a modelled joint is removed (the joint contact carries that load; at 2 mm the thin tissue left in the joint recesses was pinched and inverted under load), mm")
     achilles_free_radius: float = Field(5.0, ge=0, description="soft tissue of the cut within this distance of the Achilles is not fixed, mm")
     cases: list[CaseConfig] = [
         CaseConfig(name="baseline"),

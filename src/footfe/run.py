@@ -160,6 +160,16 @@ def prepare_meshes(cfg: Config, out: Path, log: Callable[[str], None]):
     return foot, pad
 
 
+def _moment_split(fm, u, tmf, muscle_scale) -> dict:
+    """The muscles' moment about the ankle axis and the share each part carries to each support
+    (N m; results.load_path): how much reaches the ground rather than the fixed leg."""
+    from footfe.results.load_path import ankle_moment_split
+
+    sp = ankle_moment_split(fm, u, tmf, muscle_scale)
+    return {"muscles": sp["muscles_Nmm"] / 1e3, "closure": sp["closure"],
+            "parts": {k: {g: v / 1e3 for g, v in d.items()} for k, d in sp["parts"].items()}}
+
+
 def case_summary(fm, solver, result, case, cfg: Config, wall: float) -> dict:
     """The numbers a user reads first, for one solved case."""
     from footfe.anatomy.landmarks import shaft_angle
@@ -219,6 +229,7 @@ def case_summary(fm, solver, result, case, cfg: Config, wall: float) -> dict:
         "trusses": trusses,
         "contact_pairs": contact_totals(model),
         "support_reactions_N": support,
+        "ankle_moment_split_Nm": _moment_split(fm, solver.u, result.tmf, case.muscle_scale),
         "joint_motion": joint_motion(model.nodes, u, fm.landmarks.bone_nodes, frame),
         "soft_tissue_strain_under_mth": strains,
         "increments": sum(s.increments for s in steps),
@@ -461,6 +472,11 @@ def format_case_table(s: dict) -> str:
     sr = s.get("support_reactions_N", {})
     if sr:
         lines.append("  support reactions Fz (N): " + ", ".join(f"{k} {v[2]:.1f}" for k, v in sr.items()))
+    ms = s.get("ankle_moment_split_Nm")
+    if ms and ms["muscles"]:
+        top = sorted(((sum(v.values()), k) for k, v in ms["parts"].items()), reverse=True)[:4]
+        lines.append(f"  ankle moment {ms['muscles']:.1f} N m carried by: "
+                     + ", ".join(f"{k} {100 * v / ms['muscles']:.0f} %" for v, k in top))
     lines.append("  von Mises (peak / 99th pct, MPa): " + ", ".join(
         f"MT{k[-1]} {v['peak_MPa']:.2f}/{v['p99_MPa']:.2f}" for k, v in s["von_mises_metatarsals"].items()))
     st = s.get("soft_tissue_strain_under_mth") or {}
