@@ -224,6 +224,10 @@ def test_rounded_foundation_is_c1_and_exact_outside_the_rounding():
     slope = law.pressure(xs, t(xs))[1]
     assert np.allclose(fd, slope, atol=1e-4)  # FD error at the band ends (C1 points): k e / (4 w)
     assert np.max(np.abs(np.diff(slope))) < 1.01 * (100.0 + k) * (xs[1] - xs[0]) / w
+    # the stop may have its own, wider rounding: exact beyond it, C1 inside
+    wide = ElasticFoundation(1.01, stop_stiffness=100.0, smoothing=w, stop_smoothing=0.5)
+    p1, dp1 = wide.pressure(np.array([0.3, 0.0]), t([0, 0]))
+    assert np.isclose(p1[0], exact.pressure(np.array([0.3]), t([0]))[0][0]) and np.isclose(dp1[1], k + 50.0)
 
 
 @pytest.mark.parametrize("small_sliding", [True, False])

@@ -48,6 +48,15 @@ def test_run_writes_a_consistent_results_folder(run_dir):
     pad = next(p for p in s["contact_pairs"] if p["pair"] == "FOOT_PAD")
     grid = np.loadtxt(run_dir / "baseline" / "sensor_grid.csv", delimiter=",", comments="#")
     assert grid.sum() * 25.0 / 1e3 == pytest.approx(pad["normal_force_N"], rel=0.01)
+    # plantar totals: the centre of pressure lies under the forefoot (the pad's footprint)
+    pt = s["plantar_totals"]
+    assert pt["contact_area_mm2"] > 0 and pt["normal_force_N"] == pytest.approx(pad["normal_force_N"], rel=1e-6)
+    plantar = np.genfromtxt(run_dir / "baseline" / "plantar.csv", delimiter=",", names=True, dtype=None, encoding=None)
+    x = plantar["x_anterior_mm"][plantar["cpress_kPa"] > 0]
+    assert x.min() - 1e-6 <= pt["centre_of_pressure_mm"][0] <= x.max() + 1e-6
+    # von Mises for every bone, and every named ligament's force (tension only)
+    assert len(s["von_mises_bones"]) == 30 and s["von_mises_metatarsals"]["metatarsal2"] == s["von_mises_bones"]["metatarsal2"]
+    assert len(s["ligaments"]) >= 60 and all(v["max_force_N"] >= 0 for v in s["ligaments"].values())
     # the muscles' ankle moment is fully accounted for by the parts that carry it to the supports
     split = s["ankle_moment_split_Nm"]
     assert split["closure"] <= 0.01 and split["muscles"] > 0

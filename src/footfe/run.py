@@ -36,6 +36,7 @@ import yaml
 from footfe import __version__
 from footfe.config import Config
 from footfe.errors import FootFEError
+from footfe.geometry import labels as L
 
 
 class RunError(FootFEError, RuntimeError):
@@ -184,21 +185,40 @@ def case_summary(fm, solver, result, case, cfg: Config, wall: float) -> dict:
     states = {s.pair: s for s in contact_states(model)}
     regions = {}
     pad_state = states.get("FOOT_PAD")
+    totals = {}
     if pad_state is not None:
         masks = region_masks(model.nodes, pad_state.nodes, fm.landmarks)
         regions = regional_metrics(pad_state, masks, fm.landmarks.frame)
+        # whole-foot plantar totals, in the ground frame (x anterior from the heel, y lateral)
+        fz = pad_state.cpress * pad_state.area
+        xy = fm.landmarks.frame.local(model.nodes[pad_state.nodes] + u[pad_state.nodes])[:, :2]
+        touching = pad_state.cpress > 0
+        totals = {"contact_area_mm2": float(pad_state.area[touching].sum()),
+                  "normal_force_N": float(fz.sum()),
+                  "peak_pressure_kPa": float(pad_state.cpress.max() * 1e3) if len(fz) else 0.0,
+                  "centre_of_pressure_mm": (fz @ xy / fz.sum()).tolist() if fz.sum() > 0 else None}
     fields = {f.name: f for f in element_fields(model, u)}
     bone = fields["BONE"]
-    mises = {}
-    for k in range(1, 6):
-        rows = model.element_sets[f"metatarsal{k}"][0][1]
-        vm = bone.mises[rows]
-        mises[f"metatarsal{k}"] = {"peak_MPa": float(vm.max()), "p99_MPa": float(np.percentile(vm, 99))}
+    # von Mises per bone: peak and 99th percentile (robust to single-element spikes at contact)
+    mises_bones = {}
+    for name in L.BONES:
+        rows = model.element_sets[name][0][1]
+        if len(rows):
+            vm = bone.mises[rows]
+            mises_bones[name] = {"peak_MPa": float(vm.max()), "p99_MPa": float(np.percentile(vm, 99))}
+    mises = {f"metatarsal{k}": mises_bones[f"metatarsal{k}"] for k in range(1, 6) if f"metatarsal{k}" in mises_bones}
     trusses = {}
     for name, f in fields.items():
         if f.force is not None:
             trusses[name] = {"max_force_N": float(f.force.max()), "max_strain": float(f.strain.max()),
                              "compressed_members": int((f.strain < 0).sum())}
+    # every named ligament (its truss elements, fm.cables): the bundle's largest force and strain
+    ligaments = {}
+    lig_f = fields.get("LIGAMENTS")
+    if lig_f is not None:
+        for name, rows in fm.cables.items():
+            ligaments[name] = {"elements": len(rows), "max_force_N": float(lig_f.force[rows].max()),
+                               "max_strain": float(lig_f.strain[rows].max()), "total_force_N": float(lig_f.force[rows].sum())}
     grf = result.grf
     frame = fm.landmarks.frame
     mt2 = fm.landmarks.bone_nodes["metatarsal2"]
@@ -223,7 +243,10 @@ def case_summary(fm, solver, result, case, cfg: Config, wall: float) -> dict:
         "grf_N": {"vertical": float(grf[2]), "anterior": float(grf @ frame.anterior), "lateral": float(grf @ frame.lateral)},
         "target_grf_N": cfg.loading.target_grf,
         "plantar_regions": regions,
+        "plantar_totals": totals,
         "von_mises_metatarsals": mises,
+        "von_mises_bones": mises_bones,
+        "ligaments": ligaments,
         "metatarsal2_angle_deg": {"initial": shaft_angle(model.nodes[mt2], frame.anterior),
                                   "loaded": shaft_angle((model.nodes + u)[mt2], frame.anterior)},
         "trusses": trusses,
@@ -469,6 +492,11 @@ def format_case_table(s: dict) -> str:
              f"  {'region':12s} {'peak p kPa':>10s} {'peak shear kPa':>14s} {'force N':>8s} {'area mm2':>9s}"]
     for r, m in s["plantar_regions"].items():
         lines.append(f"  {r:12s} {m['peak_pressure_kPa']:10.1f} {m['peak_shear_kPa']:14.1f} {m['force_N']:8.1f} {m['contact_area_mm2']:9.1f}")
+    pt = s.get("plantar_totals") or {}
+    if pt.get("centre_of_pressure_mm"):
+        cop = pt["centre_of_pressure_mm"]
+        lines.append(f"  plantar contact area {pt['contact_area_mm2']:.0f} mm2, centre of pressure ({cop[0]:.1f}, {cop[1]:.1f}) mm "
+                     "(anterior from the heel, lateral)")
     sr = s.get("support_reactions_N", {})
     if sr:
         lines.append("  support reactions Fz (N): " + ", ".join(f"{k} {v[2]:.1f}" for k, v in sr.items()))

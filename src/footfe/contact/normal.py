@@ -170,6 +170,9 @@ class ElasticFoundation(NormalLaw):
     #: C1 law. The price: at its initial gap a node carries k w / 8 (0.01 MPa for w = 0.1 mm, 1.2 mm
     #: joint) with half the slope, instead of zero.
     smoothing: float = 0.0
+    #: rounding width (mm) of the stop's kink only (None = ``smoothing``): the stop is ~100x stiffer
+    #: than the layer, so the same width gives it 100x the curvature
+    stop_smoothing: float | None = None
     keyword = "FOUNDATION"
 
     def __post_init__(self):
@@ -179,8 +182,8 @@ class ElasticFoundation(NormalLaw):
             raise ModelError(f"elastic foundation: thickness t_c must be > 0 mm, got {self.thickness}")
         if self.stop_stiffness is not None and not self.stop_stiffness > 0:
             raise ModelError(f"elastic foundation: stop stiffness must be > 0 MPa/mm, got {self.stop_stiffness}")
-        if not self.smoothing >= 0:
-            raise ModelError(f"elastic foundation: smoothing width must be >= 0 mm, got {self.smoothing}")
+        if not self.smoothing >= 0 or not (self.stop_smoothing is None or self.stop_smoothing >= 0):
+            raise ModelError(f"elastic foundation: smoothing widths must be >= 0 mm, got {self.smoothing}, {self.stop_smoothing}")
         if not 0 < self.t_min <= self.t_max:
             raise ModelError(f"elastic foundation: need 0 < t_min <= t_max, got {self.t_min}, {self.t_max}")
 
@@ -198,8 +201,9 @@ class ElasticFoundation(NormalLaw):
             closed = h >= -t_c  # touching the layer counts as closed (stiffness present at zero pressure)
             p, dp = np.where(closed, k * (t_c + h), 0.0), np.where(closed, k, 0.0)
         if self.stop_stiffness:
-            if self.smoothing > 0:
-                ps, dps = _rounded_ramp(h, self.stop_stiffness, self.smoothing)
+            ws = self.smoothing if self.stop_smoothing is None else self.stop_smoothing
+            if ws > 0:
+                ps, dps = _rounded_ramp(h, self.stop_stiffness, ws)
             else:
                 through = h > 0
                 ps, dps = np.where(through, self.stop_stiffness * h, 0.0), np.where(through, self.stop_stiffness, 0.0)

@@ -191,8 +191,10 @@ def build_report(out_dir: str | Path) -> Path:
             _table([[r, cs.get("plantar_regions", {}).get(r, {}).get("peak_pressure_kPa", float("nan")), f"{m:.0f} +- {sd:.0f}", src]
                     for r, (m, sd, src) in IN_VIVO.items()], ["region", "footfe peak (kPa)", "in vivo (kPa)", "source"]),
             "<h3>Bone stresses</h3>",
-            _table([[k, v["peak_MPa"], v["p99_MPa"]] for k, v in cs["von_mises_metatarsals"].items()],
-                   ["bone", "peak von Mises (MPa)", "99th percentile (MPa)"]),
+            _table([[f"{k} *" if k.startswith("metatarsal") else k, v["peak_MPa"], v["p99_MPa"]]
+                    for k, v in sorted((cs.get("von_mises_bones") or cs["von_mises_metatarsals"]).items(),
+                                       key=lambda kv: not kv[0].startswith("metatarsal"))],
+                   ["bone (* metatarsals, listed first)", "peak von Mises (MPa)", "99th percentile (MPa)"]),
             "<h3 id='joint-motion'>Joint motion per bone</h3>", _joint_motion(cs.get("joint_motion", {})),
             "<h3 id='soft-tissue'>Plantar soft-tissue strains under the metatarsal heads</h3>",
             _tissue(cs.get("soft_tissue_strain_under_mth", {})),
@@ -200,6 +202,8 @@ def build_report(out_dir: str | Path) -> Path:
             "<h3>Ligaments, fascia, tendons</h3>",
             _table([[k, v["max_force_N"], v["max_strain"], v["compressed_members"]] for k, v in cs.get("trusses", {}).items()],
                    ["structure", "max force (N)", "max strain", "members shortened (carry 0)"]),
+            _table([[k, v["elements"], v["max_force_N"], v["total_force_N"], v["max_strain"]] for k, v in cs.get("ligaments", {}).items()],
+                   ["ligament", "truss elements", "max force (N)", "total force (N)", "max strain"]),
             "<h3 id='convergence'>Convergence</h3>", _convergence_svg(cs.get("convergence", [])),
             _table([[t["tmf_N"], t["grf_z_N"]] for t in cs.get("tmf_history", [])], ["TMF trial (N)", "vertical GRF (N)"]),
             _paraview(cdir),

@@ -224,6 +224,7 @@ class Assembler:
         want_energy = energy
         u3 = u.reshape(-1, 3)
         f = np.zeros(self.n_dof)
+        abs_sum, abs_n = 0.0, 0
         data = np.zeros(self.nnz) if tangent else None
         energy = 0.0
         pool = ThreadPoolExecutor(self.n_threads) if self.n_threads > 1 else None
@@ -247,6 +248,9 @@ class Assembler:
                     where = self.model.nodes[d.elements[bad[0]]].mean(axis=0)
                     raise InvertedElementsError(len(bad), name, blk.labels[bad].tolist(), where)
                 f += np.bincount(d.dofs.ravel(), weights=fe.ravel(), minlength=self.n_dof)
+                a = np.abs(fe)
+                abs_sum += float(a.sum())
+                abs_n += int(np.count_nonzero(a))
                 if tangent:
                     data += _bincount(d.scatter, ke.ravel(), self.nnz, pool, self.n_threads)
                 if want_energy:
@@ -260,6 +264,10 @@ class Assembler:
             if tangent:
                 data += np.bincount(d.scatter, weights=ke.ravel(), minlength=self.nnz)
             energy += float(W.sum())
+        #: ABAQUS's spatial force average: the mean magnitude of the elements' nodal force components
+        #: (nonzero ones) at the last evaluation, N; the net assembled force of an interior node is
+        #: ~0 at equilibrium, so it cannot serve as the scale of the residual tolerance
+        self.force_scale = abs_sum / abs_n if abs_n else 0.0
         return f, (self.matrix(data) if tangent else None), (energy if want_energy else None)
 
     def min_jacobian(self, u: np.ndarray) -> float:

@@ -276,7 +276,7 @@ class NewtonSolver:
                 u, f_int = u_new, f_new
                 t += dt
                 summ.increments += 1
-                q_hist.append(_force_scale(f_int, flux))
+                q_hist.append(_force_scale(f_int, flux, self.asm))
                 easy_streak = easy_streak + 1 if rec.iterations <= opt.easy_iterations else 0
                 if easy_streak >= 2:
                     dt *= opt.growth
@@ -337,14 +337,16 @@ def solve(
     return solver.solution()
 
 
-def _force_scale(f_int: np.ndarray, flux_dofs: np.ndarray | None = None) -> float:
-    """ABAQUS's q: the average force magnitude the model carries. Measured over the DOFs where force
-    enters or leaves (loads and reactions, ``flux_dofs``): the assembled internal force of an
-    interior node is the residual itself, ~0 at equilibrium, and averaging over those made q, and
-    with it the tolerance, tiny (0.005 x q ~ 1e-3 N on a foot carrying 600 N)."""
+def _force_scale(f_int: np.ndarray, flux_dofs: np.ndarray | None = None, asm=None) -> float:
+    """ABAQUS's q: the average force magnitude the model carries: the larger of the elements' mean
+    nodal force (``asm.force_scale``, ABAQUS's definition) and the mean force where it enters or
+    leaves (loads and reactions, ``flux_dofs``; this alone covers truss-only models). The net
+    assembled force of an interior node is the residual itself, ~0 at equilibrium: averaged over
+    all DOFs it made q, and with it the tolerance, tiny (0.005 q ~ 1e-4 N on a foot carrying 600 N)."""
     a = np.abs(f_int if flux_dofs is None or not len(flux_dofs) else f_int[flux_dofs])
     nz = a[a > 1e-300]
-    return float(nz.mean()) if nz.size else 0.0
+    q = float(nz.mean()) if nz.size else 0.0
+    return max(q, float(getattr(asm, "force_scale", 0.0) or 0.0))
 
 
 def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt, rec, flux=None):
@@ -387,7 +389,7 @@ def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt,
         r_max = float(np.abs(R[free]).max()) if len(free) else 0.0
         c_max = float(np.abs(s * delta).max()) if len(free) else 0.0
         du_max = float(np.abs(u - u_conv).max())
-        q = np.mean([*q_hist, _force_scale(f_int, flux)])
+        q = np.mean([*q_hist, _force_scale(f_int, flux, system.asm)])
         rec.residuals.append(r_max)
         rec.corrections.append(c_max)
         if not np.isfinite(r_max):
