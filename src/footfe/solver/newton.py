@@ -366,7 +366,6 @@ def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt,
     prev_r = np.inf
     grow = 0
     refusals = 0
-    res_streak = 0
     for it in range(1, opt.max_iterations + 1):
         rec.iterations = it
         try:
@@ -398,11 +397,11 @@ def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt,
         # ABAQUS's R_p: once convergence is slow (past I_P iterations), 0.02 q is accepted
         tol = opt.residual_tol if it <= opt.slow_after else max(opt.residual_tol, opt.residual_tol_slow)
         res_ok = r_max <= tol * q
-        res_streak = res_streak + 1 if res_ok else 0
         # a node cycling between two near-equilibria (a contact point at a facet edge or stick/slip
-        # boundary) keeps the correction large while the residual stays inside the tolerance: once
-        # slow, two consecutive in-tolerance residuals are equilibrium enough (the residual is exact)
-        settled = res_streak >= 2 and it > opt.slow_after
+        # boundary) keeps the correction large while the residual dips inside the tolerance once
+        # per cycle (measured: period-3 cycles 0.1 / 0.016 / 0.0044 N, q ~ 0.5 N): once slow, a
+        # residual within R_p is equilibrium enough (the residual is exact; the correction is not)
+        settled = it > opt.slow_after
         if (res_ok and (c_max <= opt.displacement_tol * max(du_max, 1e-300) or settled)) or r_max <= 1e-13 * max(q, 1e-300) or (q == 0 and r_max == 0):
             refusal = system.hook("check_iteration")
             # the residual is exact whatever the contact status (penalty laws are continuous), so a
