@@ -37,7 +37,7 @@ import scipy.sparse as sp
 from footfe.contact.friction import return_map
 from footfe.contact.normal import Hard
 from footfe.contact.pairs import ContactPair, RigidPlane
-from footfe.contact.search import Projection, facet_normals, project_points
+from footfe.contact.search import Projection, closest_point_on_triangles, facet_normals, project_points
 from footfe.errors import ModelError
 from footfe.model.checks import GROUND, bodies, free_modes, rigid_body_modes
 from footfe.model.model import Model
@@ -147,13 +147,7 @@ def orient_outward(model: Model, tris: np.ndarray) -> np.ndarray:
 def _plane_coordinates(xs: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Barycentric coordinates (m, 3) of the projections of points xs (m, 3) onto the planes of
     facets v (m, 3, 3), unclamped (they may leave [0, 1] when a point slides past an edge)."""
-    e1, e2, d = v[:, 1] - v[:, 0], v[:, 2] - v[:, 0], xs - v[:, 0]
-    d00, d01, d11 = (e1 * e1).sum(1), (e1 * e2).sum(1), (e2 * e2).sum(1)
-    d20, d21 = (d * e1).sum(1), (d * e2).sum(1)
-    den = d00 * d11 - d01 * d01
-    b1 = (d11 * d20 - d01 * d21) / den
-    b2 = (d00 * d21 - d01 * d20) / den
-    return np.stack([1.0 - b1 - b2, b1, b2], axis=1)
+    return closest_point_on_triangles(xs, v[:, 0], v[:, 1], v[:, 2])[1]
 
 
 def _gap_gradient(X4: np.ndarray) -> np.ndarray:
