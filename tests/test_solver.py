@@ -148,3 +148,43 @@ def test_unsymmetric_tangent_solved_by_gmres_on_the_cholmod_factor_of_its_symmet
     assert ls.last_backend == "cholmod+gmres"
     assert np.linalg.norm(K @ x - b) <= 1e-8 * np.linalg.norm(b)
     assert np.allclose(x, sp.linalg.spsolve(K, b), rtol=1e-7, atol=1e-9)
+
+
+class _LaggedSpring:
+    """Springs c*u to the ground on every DOF whose stiffness Newton is not told (tangent None):
+    Newton turns into a fixed-point iteration that converges linearly, like a point cycling on a
+    friction kink that never lets ABAQUS's R_n/R_p criteria hold."""
+
+    def __init__(self, c):
+        self.c = c
+
+    def evaluate(self, u, tangent):
+        return self.c * u, None, True
+
+
+def _slow_cube(opts):
+    nodes, tets, mat = _cube(cells=2)
+    z0, z1 = faces(nodes, 2, 0.0), faces(nodes, 2, 1.0)
+    st = Step("s", Boundary.fixed(np.repeat(z0, 3), np.tile([0, 1, 2], len(z0))),
+              NodalLoads(3 * z1 + 2, np.full(len(z1), -0.5)), Incrementation(1.0, 1.0, 0.5, 1.0))
+    model = Model(nodes, [SolidBlock("c", tets, mat)], steps=[st])
+    recs = []
+    sol = solve(model, opts, contributions=[_LaggedSpring(10.0)], on_increment=recs.append)
+    return sol, recs
+
+
+def test_force_norm_criterion_accepts_a_slow_increment_only_once_settled_and_within_its_tolerance():
+    strict = SolverOptions(residual_tol=1e-10, residual_tol_slow=1e-10, displacement_tol=1e-10, max_iterations=14)
+    sol, recs = _slow_cube(strict)
+    assert not sol.converged  # linear convergence: ABAQUS's criteria alone are out of reach in 14 iterations
+    r = np.array(recs[0].residuals)
+    assert 0.3 < r[-1] / r[-2] < 0.9  # the premise: a linear rate
+    exact, _ = _slow_cube(SolverOptions(residual_tol=1e-10, residual_tol_slow=1e-10, displacement_tol=1e-10, max_iterations=80))
+    assert exact.converged
+    loose = SolverOptions(residual_tol=1e-10, residual_tol_slow=1e-10, displacement_tol=1e-10, max_iterations=14,
+                          force_norm_tol=1e-2)
+    sol, recs = _slow_cube(loose)
+    assert sol.converged and 9 < recs[0].iterations < 14  # never before slow_after (9) iterations
+    # and the state it accepts is the solution to about the tolerance
+    err = np.abs(sol.u - exact.u).max() / np.abs(exact.u).max()
+    assert err < 2e-2, err

@@ -36,6 +36,12 @@ class SolverOptions:
     residual_tol: float = 5e-3  # ABAQUS R_n^alpha
     residual_tol_slow: float = 2e-2  # ABAQUS R_p^alpha, used after slow_after iterations (I_P = 9)
     slow_after: int = 9
+    # ANSYS's force criterion (CNVTOL,F,,FTOL,2; FTOL = 0.5 % by default there): past slow_after
+    # iterations, ||R_free||_2 <= force_norm_tol * ||F_ref||_2 with F_ref the applied loads and the
+    # reactions. None: ABAQUS's criteria only. It bounds what a point cycling on a friction or
+    # contact-stop kink leaves (measured on the foot: 0.05-0.16 N at one plantar node, period 3-6,
+    # while ABAQUS's 0.02 q is 0.004-0.011 N and ||F_ref|| ~ 100 N)
+    force_norm_tol: float | None = None
     displacement_tol: float = 1e-2  # ABAQUS C_n^alpha
     max_iterations: int = 16
     divergence_checks: int = 2  # consecutive residual increases that count as divergence (ABAQUS: 2)
@@ -397,11 +403,13 @@ def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt,
         # ABAQUS's R_p: once convergence is slow (past I_P iterations), 0.02 q is accepted
         tol = opt.residual_tol if it <= opt.slow_after else max(opt.residual_tol, opt.residual_tol_slow)
         res_ok = r_max <= tol * q
+        settled = it > opt.slow_after
+        if settled and not res_ok and opt.force_norm_tol is not None and flux is not None and len(flux):
+            res_ok = float(np.linalg.norm(R[free])) <= opt.force_norm_tol * float(np.linalg.norm(f_int[flux]))
         # a node cycling between two near-equilibria (a contact point at a facet edge or stick/slip
         # boundary) keeps the correction large while the residual dips inside the tolerance once
         # per cycle (measured: period-3 cycles 0.1 / 0.016 / 0.0044 N, q ~ 0.5 N): once slow, a
         # residual within R_p is equilibrium enough (the residual is exact; the correction is not)
-        settled = it > opt.slow_after
         if (res_ok and (c_max <= opt.displacement_tol * max(du_max, 1e-300) or settled)) or r_max <= 1e-13 * max(q, 1e-300) or (q == 0 and r_max == 0):
             refusal = system.hook("check_iteration")
             # the residual is exact whatever the contact status (penalty laws are continuous), so a
