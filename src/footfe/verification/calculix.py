@@ -42,7 +42,7 @@ def run_ccx(model: Model, workdir: str | Path, name: str = "job", timeout: float
 
 
 def dat_block(text: str, header: str, ncols: int = 4) -> np.ndarray | None:
-    """The numbers of the last block of a CalculiX .dat whose title line matches regex ``header``
+    r"""The numbers of the last block of a CalculiX .dat whose title line matches regex ``header``
     (e.g. r"displacements \(", r"contact stress"): (rows, ncols), first column the node label."""
     starts = [m.end() for m in re.finditer(rf"^\s*{header}.*$", text, re.M)]
     if not starts:
