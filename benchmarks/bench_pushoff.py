@@ -23,15 +23,16 @@ def main() -> None:
     ap.add_argument("--tmf", type=float, default=2382.0, help="total muscle force, N")
     ap.add_argument("--out", type=Path, default=Path("bench-pushoff"))
     ap.add_argument("--config", type=Path, default=None, help="case file (defaults: the thesis model, coarse)")
-    ap.add_argument("--increment", type=float, default=0.1, help="first increment, fraction of the load")
+    ap.add_argument("--increment", type=float, default=0.1, help="first increment, fraction of each level's step")
+    ap.add_argument("--levels", type=int, default=1, help="load levels (steps) up to --tmf, GRF printed after each")
     args = ap.parse_args()
 
     from footfe.config import Config, load_config
     from footfe.model.build import build_foot_model
     from footfe.model.model import Incrementation
     from footfe.results.load_path import ankle_moment_split
-    from footfe.run import prepare_meshes
-    from footfe.solver.newton import NewtonSolver, SolverOptions
+    from footfe.run import prepare_meshes, solver_options
+    from footfe.solver.newton import NewtonSolver
 
     cfg = load_config(args.config) if args.config else Config()
     args.out.mkdir(parents=True, exist_ok=True)
@@ -46,18 +47,26 @@ def main() -> None:
         print(f"{time.perf_counter() - t0:6.0f} s  load {r.time:.3f} (dt {r.dt:.3g})  {r.iterations:2d} it  "
               f"{'ok ' if r.converged else 'cut'}  |R|max: {res}  {r.reason[:100]}", flush=True)
 
-    opts = SolverOptions(residual_tol=cfg.solver.residual_tol, displacement_tol=cfg.solver.displacement_tol,
-                         max_iterations=cfg.solver.max_iterations, divergence_checks=cfg.solver.divergence_checks,
-                         easy_iterations=cfg.solver.easy_iterations)
-    solver = NewtonSolver(fm.model, opts, on_increment=report)
-    step = dataclasses.replace(fm.step("push-off", args.tmf),
-                               incrementation=Incrementation(args.increment, 1.0, 1e-3, 0.5, 100))
-    summ = solver.run_step(step)
+    solver = NewtonSolver(fm.model, solver_options(cfg), on_increment=report)
+    # the load in --levels steps, each ramped from the last: GRF / TMF along the way shows whether
+    # the ground's share grows with load (stiffening plantar tissue) or stays where it starts
+    tmf, summ, iters, incs = 0.0, None, 0, 0
+    for k in range(1, args.levels + 1):
+        level = args.tmf * k / args.levels
+        step = dataclasses.replace(fm.step(f"push-off {k}", level),
+                                   incrementation=Incrementation(args.increment, 1.0, 1e-3, 0.5, 100))
+        summ = solver.run_step(step)
+        iters, incs = iters + summ.iterations, incs + summ.increments
+        tmf = tmf + (level - tmf) * summ.time_reached
+        grf = fm.grf(solver.reactions())
+        print(f"== TMF {tmf:.0f} N: GRF vertical {grf[2]:.1f} N (GRF / TMF {grf[2] / max(tmf, 1e-9):.3f}), "
+              f"{time.perf_counter() - t0:.0f} s", flush=True)
+        np.savez(args.out / "state.npz", u=solver.u, tmf=tmf)  # the last converged level, for diagnostics
+        if not summ.converged:
+            break
     wall = time.perf_counter() - t0
-    tmf = args.tmf * summ.time_reached
-    grf = fm.grf(solver.reactions())
-    print(f"\n{summ.message}\nwall {wall:.0f} s, {summ.increments} increments, {summ.iterations} iterations "
-          f"({wall / max(summ.iterations, 1):.1f} s each)")
+    print(f"\n{summ.message}\nwall {wall:.0f} s, {incs} increments, {iters} iterations "
+          f"({wall / max(iters, 1):.1f} s each)")
     print(f"reached TMF {tmf:.0f} N: GRF vertical {grf[2]:.1f} N, AP {grf @ fm.landmarks.frame.anterior:.1f} N "
           f"(GRF / TMF {grf[2] / max(tmf, 1e-9):.3f}; thesis 623.1 / 2382 = 0.262)")
     sp = ankle_moment_split(fm, solver.u, tmf)
@@ -66,7 +75,6 @@ def main() -> None:
         tot = sum(d.values())
         print(f"  {name:28s} {tot / 1e3:7.2f} N m  {100 * tot / sp['muscles_Nmm']:5.1f} %   "
               + ", ".join(f"{k} {v / 1e3:.2f}" for k, v in d.items() if abs(v) > 1.0))
-    np.savez(args.out / "state.npz", u=solver.u, tmf=tmf)
 
 
 if __name__ == "__main__":

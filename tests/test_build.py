@@ -91,6 +91,24 @@ def test_anatomy_placed_and_loads_shared_by_pcsa(foot_model):
     check_constraints(m, fm.step("s", 100.0))
 
 
+def test_achilles_bonded_to_the_calcaneus_only_and_its_tissue_channel_fixed_at_the_cut(foot_model):
+    fm, _ = foot_model
+    m = fm.model
+    blocks = {b.name: b.elements for b in m.solid_blocks}
+    ach, soft = np.unique(blocks["ACHILLES"]), np.unique(blocks["SOFT_TISSUE"])
+    calc = fm.landmarks.bone_nodes["calcaneus"]
+    assert fm.info["achilles_glide_nodes"] > 100
+    shared = np.intersect1d(ach, soft)
+    assert len(shared) and np.isin(shared, calc).all()  # tissue meets the tendon only on the bone
+    assert len(np.intersect1d(ach, calc)) > 20  # the insertion holds
+    # the copies sit where the tendon's surface nodes are; at the cut they are fixed, the tendon is not
+    copies = np.arange(m.n_nodes - fm.info["achilles_glide_nodes"], m.n_nodes)
+    assert np.isin(copies, soft).all()
+    assert np.isin(copies, fm.fixed_nodes).any() and not np.isin(ach, fm.fixed_nodes).any()
+    top = fm.muscles[0].nodes
+    assert np.isin(top, ach).all() and not np.isin(top, soft).any()
+
+
 def test_region_masks_put_each_mth_region_under_its_metatarsal_head(foot_model):
     from footfe.results.plantar import REGIONS, region_masks
 

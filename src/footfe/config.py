@@ -76,7 +76,8 @@ class LoadingConfig(_Strict):
     mtp_extension: float = Field(20.0, ge=0, le=60, description="metatarsophalangeal extension, deg")
     muscle_shares: Literal["thesis", "delp1990"] = "thesis"
     joint_clearance: float = Field(4.0, ge=0, description="soft tissue within this distance of both bones of a modelled joint is removed (the joint contact carries that load; at 2 mm the thin tissue left in the joint recesses was pinched and inverted under load), mm")
-    achilles_free_radius: float = Field(5.0, ge=0, description="soft tissue of the cut within this distance of the Achilles is not fixed, mm")
+    achilles_glides: bool = Field(True, description="the Achilles tendon slides in its paratenon: bonded to the calcaneus only, not to the soft tissue round it (bonded, it dragged a third of its force into the fixed leg cut)")
+    achilles_free_radius: float = Field(0.0, ge=0, description="soft tissue of the cut within this distance of the Achilles is not fixed, mm (for a tendon bonded to the tissue, achilles_glides false: fixed right next to the loaded tendon, that tissue is sheared inside out)")
     cases: list[CaseConfig] = [
         CaseConfig(name="baseline"),
         CaseConfig(name="toe_flexors_off", muscle_scale={"flexor hallucis longus": 0.0, "flexor digitorum longus": 0.0}),
@@ -87,6 +88,10 @@ class SolverConfig(_Strict):
     backend: Literal["auto", "cholmod", "superlu"] = "auto"
     residual_tol: float = Field(5e-3, gt=0)
     displacement_tol: float = Field(1e-2, gt=0)
+    force_norm_tol: float | None = Field(5e-3, gt=0, lt=0.1, description=(
+        "after 9 iterations an increment is also accepted when ||R||_2 <= this x ||loads and reactions||_2 "
+        "(ANSYS's force criterion, 0.5 % there too): a skin point cycling on the stick/slip boundary "
+        "leaves ~0.1 N that ABAQUS's 0.02 q (~0.01 N here) never accepts; null: ABAQUS's criteria only"))
     max_iterations: int = Field(25, ge=2)
     divergence_checks: int = Field(3, ge=1, description="consecutive residual increases taken as divergence")
     easy_iterations: int = Field(12, ge=1, description="increments converging in at most this many iterations (twice in a row) grow x1.5")

@@ -265,6 +265,17 @@ def case_summary(fm, solver, result, case, cfg: Config, wall: float) -> dict:
     }
 
 
+def solver_options(cfg: Config):
+    """The Newton options a case file asks for (``solver:`` section)."""
+    from footfe.solver.newton import SolverOptions
+
+    c = cfg.solver
+    return SolverOptions(residual_tol=c.residual_tol, displacement_tol=c.displacement_tol,
+                         force_norm_tol=c.force_norm_tol, max_iterations=c.max_iterations,
+                         divergence_checks=c.divergence_checks, easy_iterations=c.easy_iterations,
+                         backend=c.backend, n_threads=c.threads)
+
+
 def run(cfg: Config, out: Path | None = None, resume: bool = False, overwrite: bool = False,
         log: Callable[[str], None] = print, cases: list[str] | None = None) -> dict:
     """Run every loading case of ``cfg`` and write the results folder. Returns the summary."""
@@ -272,7 +283,7 @@ def run(cfg: Config, out: Path | None = None, resume: bool = False, overwrite: b
     from footfe.model.targeting import find_tmf
     from footfe.results.contact import point_fields, write_contact_results
     from footfe.results.fields import write_pvd, write_results
-    from footfe.solver.newton import NewtonSolver, SolverOptions
+    from footfe.solver.newton import NewtonSolver
 
     t_start = time.perf_counter()
     out = Path(out or cfg.output)
@@ -297,10 +308,7 @@ def run(cfg: Config, out: Path | None = None, resume: bool = False, overwrite: b
     fm = build_foot_model(foot, pad, cfg)
     log(f"model: {fm.model.n_nodes} nodes, " + ", ".join(f"{k} {v}" for k, v in fm.info["tets"].items())
         + f" tets, {fm.info['ligament_elements']} ligament trusses, {fm.info['contact_pairs']} contact pairs")
-    opts = SolverOptions(residual_tol=cfg.solver.residual_tol, displacement_tol=cfg.solver.displacement_tol,
-                         max_iterations=cfg.solver.max_iterations, divergence_checks=cfg.solver.divergence_checks,
-                         easy_iterations=cfg.solver.easy_iterations,
-                         backend=cfg.solver.backend, n_threads=cfg.solver.threads)
+    opts = solver_options(cfg)
     summaries = {}
     for case in cfg.loading.cases:
         if cases and case.name not in cases:

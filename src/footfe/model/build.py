@@ -286,6 +286,32 @@ def joint_bridges(foot, lm: Landmarks, clearance: float) -> np.ndarray:
     return out
 
 
+def glide_achilles(nodes: np.ndarray, soft_tets: np.ndarray, achilles_tets: np.ndarray,
+                   insertion: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Let the Achilles tendon slide in its paratenon: every node the tendon shares with the soft
+    tissue, except those of its bony ``insertion`` (the calcaneus), is split in two, the tendon
+    keeping the original and the tissue taking a copy appended to ``nodes``.
+
+    Bonded along its length the tendon dragged the tissue round it up to the fixed leg cut: on the
+    coarse phantom at 2382 N of muscle force 504 N of its 1604 N went into the tissue, 468 N of it
+    through 16 cut nodes 5-10 mm from the tendon, a third of the muscles' ankle moment taken
+    straight to the fixed cut. The thesis built its tendon as its own body on the calcaneus.
+
+    Returns (nodes with the copies, soft-tissue tets renumbered, original ids split, their copies).
+
+    >>> import numpy as np
+    >>> x = np.eye(4)
+    >>> nodes, soft, split, copy = glide_achilles(x, np.array([[0, 1, 2, 3]]), np.array([[1, 2, 3, 0]]), np.array([0]))
+    >>> split.tolist(), copy.tolist(), soft.tolist(), len(nodes)
+    ([1, 2, 3], [4, 5, 6], [[0, 4, 5, 6]], 7)
+    """
+    split = np.setdiff1d(np.intersect1d(np.unique(achilles_tets), np.unique(soft_tets)), insertion)
+    copy = len(nodes) + np.arange(len(split))
+    renumber = np.arange(len(nodes))
+    renumber[split] = copy
+    return np.vstack([nodes, nodes[split]]), renumber[soft_tets], split, copy
+
+
 def build_foot_model(foot, pad, cfg: Config) -> FootModel:
     """The push-off model of a posed foot mesh and its pad (footfe.mesh TetMesh objects)."""
     lm = find_landmarks(foot)
@@ -296,9 +322,14 @@ def build_foot_model(foot, pad, cfg: Config) -> FootModel:
     bone = (lab >= 1) & (lab <= len(L.BONES))
     bridges = joint_bridges(foot, lm, cfg.loading.joint_clearance)
     soft = (lab == L.SOFT_TISSUE) & ~bridges
+    soft_tets = foot.tets[soft]
+    split = copy = np.zeros(0, np.int64)
+    if cfg.loading.achilles_glides and np.any(lab == L.ACHILLES):
+        nodes, soft_tets, split, copy = glide_achilles(nodes, soft_tets, foot.tets[lab == L.ACHILLES],
+                                                       lm.bone_nodes["calcaneus"])
     blocks = [
         SolidBlock("BONE", foot.tets[bone], material_from_dict(mats.bone)),
-        SolidBlock("SOFT_TISSUE", foot.tets[soft], material_from_dict(mats.soft_tissue)),
+        SolidBlock("SOFT_TISSUE", soft_tets, material_from_dict(mats.soft_tissue)),
     ]
     if np.any(lab == L.ACHILLES):
         blocks.append(SolidBlock("ACHILLES", foot.tets[lab == L.ACHILLES], material_from_dict(mats.achilles)))
@@ -358,13 +389,17 @@ def build_foot_model(foot, pad, cfg: Config) -> FootModel:
     muscles.insert(0, MuscleLoad("gastrocnemius-soleus", top, axis, shares["gastrocnemius-soleus"]))
 
     # ---- boundary: tibia, fibula and the superior soft-tissue cut; the Achilles cut stays free
+    cut_soft = foot.node_sets.get("cut_soft_tissue", np.zeros(0, np.int64))
+    cut_soft = np.union1d(cut_soft, copy[np.isin(split, cut_soft)])  # the tissue's own copies at the cut
     fixed = np.unique(np.concatenate([lm.bone_nodes["tibia"], lm.bone_nodes["fibula"],
                                       np.unique(foot.tets[(lab == L.LABELS["tibia"]) | (lab == L.LABELS["fibula"])]),
-                                      foot.node_sets.get("cut_soft_tissue", np.zeros(0, np.int64))]))
+                                      cut_soft]))
     # the soft tissue right round the Achilles moves with it: fixing it next to the loaded tendon
     # would shear millimetre-sized elements inside out
-    near_ach = cKDTree(nodes[ach_nodes]).query(nodes[fixed], distance_upper_bound=cfg.loading.achilles_free_radius)[0]
-    fixed = np.setdiff1d(fixed[~np.isfinite(near_ach) | np.isin(fixed, lm.bone_nodes["tibia"]) | np.isin(fixed, lm.bone_nodes["fibula"])], ach_nodes)
+    if cfg.loading.achilles_free_radius > 0:
+        near_ach = cKDTree(nodes[ach_nodes]).query(nodes[fixed], distance_upper_bound=cfg.loading.achilles_free_radius)[0]
+        fixed = fixed[~np.isfinite(near_ach) | np.isin(fixed, lm.bone_nodes["tibia"]) | np.isin(fixed, lm.bone_nodes["fibula"])]
+    fixed = np.setdiff1d(fixed, ach_nodes)
     surfaces = {k.upper(): Surface(k.upper(), v) for k, v in foot.surfaces.items() if len(v)}
     pairs = []
     joint = Interaction("CARTILAGE", ElasticFoundation(cfg.materials.cartilage_modulus,
@@ -395,6 +430,6 @@ def build_foot_model(foot, pad, cfg: Config) -> FootModel:
     model = Model(nodes, blocks, trusses, steps=[], element_sets=elsets, surfaces=surfaces, contact_pairs=pairs,
                   node_sets={"FIXED": fixed, "GROUND": ground, **{k.upper(): v for k, v in foot.node_sets.items()}},
                   heading="footfe push-off model", check_unreferenced=False)
-    info = {"ligament_elements": len(lig_pairs), "joint_bridging_tets_removed": int(bridges.sum()), "contact_pairs": len(pairs), "nodes": len(nodes),
+    info = {"ligament_elements": len(lig_pairs), "joint_bridging_tets_removed": int(bridges.sum()), "achilles_glide_nodes": len(split), "contact_pairs": len(pairs), "nodes": len(nodes),
             "tets": {b.name: len(b.elements) for b in blocks}, "foot_length_mm": foot_length}
     return FootModel(model, lm, muscles, ground, fixed, cables, info)
