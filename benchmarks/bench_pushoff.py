@@ -47,7 +47,7 @@ def main() -> None:
         print(f"{time.perf_counter() - t0:6.0f} s  load {r.time:.3f} (dt {r.dt:.3g})  {r.iterations:2d} it  "
               f"{'ok ' if r.converged else 'cut'}  |R|max: {res}  {r.reason[:100]}", flush=True)
 
-    solver = NewtonSolver(fm.model, solver_options(cfg), on_increment=report)
+    solver = NewtonSolver(fm.model, solver_options(cfg), contributions=fm.contributions(), on_increment=report)
     # the load in --levels steps, each ramped from the last: GRF / TMF along the way shows whether
     # the ground's share grows with load (stiffening plantar tissue) or stays where it starts
     tmf, summ, iters, incs = 0.0, None, 0, 0

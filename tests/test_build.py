@@ -88,7 +88,18 @@ def test_anatomy_placed_and_loads_shared_by_pcsa(foot_model):
     # the pad lies under the forefoot, its top just below the lowest plantar point
     skin = np.unique(m.surfaces["PLANTAR_SKIN"].triangles)
     assert 0 < m.nodes[skin, 2].min() - m.nodes[fm.ground_nodes, 2].max() - 6.8 < 0.2
-    check_constraints(m, fm.step("s", 100.0))
+    check_constraints(m, fm.step("s", 100.0), [g for c in fm.contributions() for g in c.coupled_bodies(m)])
+    # the five extrinsic tendons slide over their pulleys from a free muscle end to their insertions
+    loaded = {mu.name: int(mu.nodes[0]) for mu in fm.muscles[1:]}
+    assert len(loaded) == 5 and len(fm.tendons) == 8  # FDL has four slips
+    for c in fm.tendons:
+        end = int(c.path[0])
+        assert end in loaded.values() and end >= m.n_nodes - 5  # its own node, pulled by its muscle
+        assert np.isin(c.path[1:], np.concatenate(list(fm.landmarks.bone_nodes.values()))).all()
+    ins = {c.name: int(c.path[-1]) for c in fm.tendons}
+    bn = fm.landmarks.bone_nodes
+    assert ins["FLEXOR_HALLUCIS_LONGUS"] in bn["distal_phalanx1"] and ins["PERONEUS_LONGUS"] in bn["metatarsal1"]
+    assert ins["TIBIALIS_POSTERIOR"] in bn["navicular"] and ins["FLEXOR_DIGITORUM_LONGUS_4"] in bn["distal_phalanx5"]
 
 
 def test_achilles_bonded_to_the_calcaneus_only_and_its_tissue_channel_fixed_at_the_cut(foot_model):
@@ -102,7 +113,8 @@ def test_achilles_bonded_to_the_calcaneus_only_and_its_tissue_channel_fixed_at_t
     assert len(shared) and np.isin(shared, calc).all()  # tissue meets the tendon only on the bone
     assert len(np.intersect1d(ach, calc)) > 20  # the insertion holds
     # the copies sit where the tendon's surface nodes are; at the cut they are fixed, the tendon is not
-    copies = np.arange(m.n_nodes - fm.info["achilles_glide_nodes"], m.n_nodes)
+    n_ends = len(fm.muscles) - 1  # the tendons' free muscle ends come after the copies
+    copies = np.arange(m.n_nodes - n_ends - fm.info["achilles_glide_nodes"], m.n_nodes - n_ends)
     assert np.isin(copies, soft).all()
     assert np.isin(copies, fm.fixed_nodes).any() and not np.isin(ach, fm.fixed_nodes).any()
     top = fm.muscles[0].nodes

@@ -250,6 +250,7 @@ def case_summary(fm, solver, result, case, cfg: Config, wall: float) -> dict:
         "metatarsal2_angle_deg": {"initial": shaft_angle(model.nodes[mt2], frame.anterior),
                                   "loaded": shaft_angle((model.nodes + u)[mt2], frame.anterior)},
         "trusses": trusses,
+        "tendons": fm.tendon_table(u),
         "contact_pairs": contact_totals(model),
         "support_reactions_N": support,
         "ankle_moment_split_Nm": _moment_split(fm, solver.u, result.tmf, case.muscle_scale),
@@ -333,7 +334,7 @@ def run(cfg: Config, out: Path | None = None, resume: bool = False, overwrite: b
             log(f"  [{name}] {rec.step}: inc {rec.increment} load {rec.time:.3f} (dt {rec.dt:.3g}) "
                 f"iter {rec.iterations} |R|max {r} N" + ("" if rec.converged else f"  cutback: {rec.reason[:120]}"))
 
-        solver = NewtonSolver(fm.model, opts, u0=u0, on_increment=progress)
+        solver = NewtonSolver(fm.model, opts, contributions=fm.contributions(), u0=u0, on_increment=progress)
         if u0 is not None:
             solver.f_prev = fm.loads(tmf0, case.muscle_scale).vector(fm.model.n_dof)
 

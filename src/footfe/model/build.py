@@ -29,6 +29,7 @@ from footfe.materials import material_from_dict
 from footfe.mesh.pad import make_pad
 from footfe.model.model import tet_volumes
 from footfe.model.model import Boundary, Incrementation, Model, NodalLoads, SolidBlock, Step, Surface, TrussBlock
+from footfe.solver.cables import CableSet, SlidingCable
 
 
 #: mm over which the cartilage law's kinks are rounded (contact.normal.ElasticFoundation.smoothing):
@@ -41,6 +42,10 @@ JOINT_ROUNDING = 0.1
 #: length (materials.truss.TrussElastic.smoothing): 0.1 % (0.02 mm on a 20 mm ligament), 0.6 N
 #: pretension at L0; a member hovering at L0 made Newton cycle (a tendon slip to a lesser toe)
 TRUSS_ROUNDING = 1e-3
+
+#: mm from a tendon's first via point to its free muscle end, along the muscle's line of action:
+#: the end hangs from the cable like a pendulum in the pull's direction, so any length works
+MUSCLE_END = 20.0
 
 #: mm: skin nodes this close to the pad start touching it (ABAQUS ADJUST=, strain-free). The foot
 #: rests on the pad from the start, so the first Newton step already sees the pad's support instead
@@ -68,6 +73,25 @@ class FootModel:
     cables: dict[str, list[int]] = field(default_factory=dict)  # truss element rows per structure
     info: dict = field(default_factory=dict)
     initial_increment: float = 0.25  # first increment of each loading step (fraction)
+    tendons: list = field(default_factory=list)  # SlidingCable per extrinsic tendon (slip)
+
+    def contributions(self) -> list:
+        """What the solver adds to the model's own elements and contact: the sliding tendons
+        (one CableSet, built once per FootModel so results read the state the solve used)."""
+        if not self.tendons:
+            return []
+        if getattr(self, "_cable_set", None) is None:
+            self._cable_set = CableSet(self.tendons, self.model.nodes)
+        return [self._cable_set]
+
+    def tendon_table(self, u: np.ndarray) -> dict[str, dict]:
+        """Per tendon (slip): tension (N), strain, and length change (mm) at displacement ``u``."""
+        if not self.tendons:
+            return {}
+        cs = self.contributions()[0]
+        N, eps = cs.tensions(u)
+        return {c.name: {"tension_N": float(n), "strain": float(e), "elongation_mm": float(e * l0)}
+                for c, n, e, l0 in zip(self.tendons, N, eps, cs.L0)}
 
     def loads(self, tmf: float, muscle_scale: dict[str, float] | None = None) -> NodalLoads:
         """Nodal forces for a total muscle force ``tmf`` (N), shared by PCSA (eq. 2.13)."""
@@ -362,20 +386,31 @@ def build_foot_model(foot, pad, cfg: Config) -> FootModel:
     muscles: list[MuscleLoad] = []
     shares = atlas.muscle_shares(cfg.loading.muscle_shares)
     foot_length = float(np.ptp(lm.frame.local(foot.nodes)[:, 0]))
+    # the five extrinsic tendons glide over their bony pulleys (footfe.solver.cables): each is a
+    # sliding cable from a free muscle end, MUSCLE_END mm up its line of action, through its via
+    # points (bone nodes) to its insertion(s); the muscle force pulls the free end
+    tendon_material = dataclasses.replace(material_from_dict(mats.tendon), smoothing=TRUSS_ROUNDING)
+    tendons: list[SlidingCable] = []
+    ends = []
     for name, r in tendon_routes(lm, foot_length).items():
         chain = [_snap(nodes, foot_bone_nodes, p) for p in r["points"]]
         chain = [c for i, c in enumerate(chain) if i == 0 or c != chain[i - 1]]
-        elems = [[a, b] for a, b in zip(chain[:-1], chain[1:])]
+        d = r["pulley"] - nodes[chain[0]]
+        d /= np.linalg.norm(d)
+        end = len(nodes) + len(ends)
+        ends.append(nodes[chain[0]] + MUSCLE_END * d)
+        slips = []
         for bone_name in r["insertions"]:
             target = lm[f"DP{bone_name[-1]}_plantar"] if bone_name.startswith("distal") else (
                 lm[f"MTB{bone_name[-1]}"] if bone_name.startswith("metatarsal") else lm["navicular_tuberosity"])
             ins = _snap(nodes, lm.bone_nodes[bone_name], target)
-            if ins != chain[-1]:
-                elems.append([chain[-1], ins])
+            slips.append([end, *chain] + ([ins] if ins != chain[-1] else []))
         key = name.upper().replace(" ", "_")
-        trusses.append(TrussBlock(key, np.array(elems), material_from_dict(mats.tendon), atlas.TENDON_AREA))
-        d = r["pulley"] - nodes[chain[0]]
-        muscles.append(MuscleLoad(name, np.array([chain[0]]), d / np.linalg.norm(d), shares[name]))
+        for k, path in enumerate(slips):  # the slips of one tendon share its cross-section
+            tendons.append(SlidingCable(key if len(slips) == 1 else f"{key}_{k + 1}", np.array(path),
+                                        tendon_material, atlas.TENDON_AREA / len(slips)))
+        muscles.append(MuscleLoad(name, np.array([end]), d, shares[name]))
+    nodes = np.vstack([nodes, np.array(ends).reshape(-1, 3)])
 
     # ---- Achilles: force over the 30 proximal nodes, along the tendon axis
     cut_a = foot.node_sets.get("cut_achilles", np.zeros(0, np.int64))
@@ -422,6 +457,8 @@ def build_foot_model(foot, pad, cfg: Config) -> FootModel:
         used[b.elements.ravel()] = True
     for t in trusses:
         used[t.elements.ravel()] = True
+    for c in tendons:
+        used[c.path] = True
     orphans = np.flatnonzero(~used)
     fixed = np.union1d(fixed, orphans)
     # tension-only members start exactly at their slack length: round that kink (see TRUSS_ROUNDING)
@@ -432,4 +469,5 @@ def build_foot_model(foot, pad, cfg: Config) -> FootModel:
                   heading="footfe push-off model", check_unreferenced=False)
     info = {"ligament_elements": len(lig_pairs), "joint_bridging_tets_removed": int(bridges.sum()), "achilles_glide_nodes": len(split), "contact_pairs": len(pairs), "nodes": len(nodes),
             "tets": {b.name: len(b.elements) for b in blocks}, "foot_length_mm": foot_length}
-    return FootModel(model, lm, muscles, ground, fixed, cables, info)
+    info["tendons"] = {c.name: len(c.path) - 2 for c in tendons}  # via points per tendon (slip)
+    return FootModel(model, lm, muscles, ground, fixed, cables, info, tendons=tendons)

@@ -202,6 +202,8 @@ def build_report(out_dir: str | Path) -> Path:
             "<h3>Ligaments, fascia, tendons</h3>",
             _table([[k, v["max_force_N"], v["max_strain"], v["compressed_members"]] for k, v in cs.get("trusses", {}).items()],
                    ["structure", "max force (N)", "max strain", "members shortened (carry 0)"]),
+            _table([[k, v["tension_N"], v["strain"], v["elongation_mm"]] for k, v in cs.get("tendons", {}).items()],
+                   ["tendon (sliding over its pulleys)", "tension (N)", "strain", "elongation (mm)"]),
             _table([[k, v["elements"], v["max_force_N"], v["total_force_N"], v["max_strain"]] for k, v in cs.get("ligaments", {}).items()],
                    ["ligament", "truss elements", "max force (N)", "total force (N)", "max strain"]),
             "<h3 id='convergence'>Convergence</h3>", _convergence_svg(cs.get("convergence", [])),
