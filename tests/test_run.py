@@ -15,7 +15,7 @@ CASE = """
 loading:
   target_grf: 2.0
   grf_tolerance: 0.15
-  initial_tmf: 60.0
+  initial_tmf: 20.0
   max_trials: 3
   cases:
     - name: baseline

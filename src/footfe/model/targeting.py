@@ -56,7 +56,8 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
             nxt = t1 * target / g1
         else:
             nxt = t1 + (target - g1) * (t1 - t0) / (g1 - g0)
-        tmf = float(np.clip(nxt, 0.5 * t1, 3.0 * t1))
+        # unloading is cheap and safe (each trial continues from the last state), overshooting is not
+        tmf = float(np.clip(nxt, 0.25 * t1, 3.0 * t1))
     return TargetingResult(hist[-1][0], grf, False, hist[1:],
                            f"GRF target not reached within {max_trials} trials (last {grf[2]:.1f} N)")
 
