@@ -74,12 +74,15 @@ class CableSet:
         """Current length of every cable (mm)."""
         return np.bincount(self.owner, self._segments(u)[1], minlength=len(self.cables))
 
+    def _law(self, L: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(N, dN/dL) per cable at lengths ``L``; a handful of cables: the law per cable, not per element."""
+        out = [c.material.axial_force(np.array([l]), np.array([l0]), c.area) for c, l, l0 in zip(self.cables, L, self.L0)]
+        return np.array([o[0][0] for o in out]), np.array([o[1][0] for o in out])
+
     def tensions(self, u) -> tuple[np.ndarray, np.ndarray]:
         """(N, strain) per cable at displacement ``u``."""
         L = self.lengths(u)
-        N = np.array([c.material.axial_force(np.array([l]), np.array([l0]), c.area)[0][0]
-                      for c, l, l0 in zip(self.cables, L, self.L0)])
-        return N, L / self.L0 - 1.0
+        return self._law(L)[0], L / self.L0 - 1.0
 
     def evaluate(self, u, tangent: bool = True):
         n_dof = self.X.size
@@ -88,11 +91,7 @@ class CableSet:
             return f, None, True
         e, Ls = self._segments(u)
         L = np.bincount(self.owner, Ls, minlength=len(self.cables))
-        N = np.empty(len(self.cables))
-        k = np.empty(len(self.cables))
-        for i, c in enumerate(self.cables):  # a handful of cables: the law per cable, not per element
-            Ni, ki = c.material.axial_force(np.array([L[i]]), np.array([self.L0[i]]), c.area)
-            N[i], k[i] = Ni[0], ki[0]
+        N, k = self._law(L)
         Ns = N[self.owner][:, None] * e
         dofs_a = 3 * self.a[:, None] + np.arange(3)
         dofs_b = 3 * self.b[:, None] + np.arange(3)
