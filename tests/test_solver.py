@@ -185,6 +185,7 @@ def test_force_norm_criterion_accepts_a_slow_increment_only_once_settled_and_wit
                           force_norm_tol=1e-2)
     sol, recs = _slow_cube(loose)
     assert sol.converged and 9 < recs[0].iterations < 14  # never before slow_after (9) iterations
+    assert "force-norm criterion" in recs[0].reason  # and the record says how it was accepted
     # and the state it accepts is the solution to about the tolerance
     err = np.abs(sol.u - exact.u).max() / np.abs(exact.u).max()
     assert err < 2e-2, err

@@ -332,7 +332,8 @@ def run(cfg: Config, out: Path | None = None, resume: bool = False, overwrite: b
         def progress(rec, name=case.name):
             r = f"{rec.residuals[-1]:.2e}" if rec.residuals else "-"
             log(f"  [{name}] {rec.step}: inc {rec.increment} load {rec.time:.3f} (dt {rec.dt:.3g}) "
-                f"iter {rec.iterations} |R|max {r} N" + ("" if rec.converged else f"  cutback: {rec.reason[:120]}"))
+                f"iter {rec.iterations} |R|max {r} N" + (f"  ({rec.reason[:120]})" if rec.converged and rec.reason else "")
+                + ("" if rec.converged else f"  cutback: {rec.reason[:120]}"))
 
         solver = NewtonSolver(fm.model, opts, contributions=fm.contributions(), u0=u0, on_increment=progress)
         if u0 is not None:

@@ -404,8 +404,11 @@ def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt,
         tol = opt.residual_tol if it <= opt.slow_after else max(opt.residual_tol, opt.residual_tol_slow)
         res_ok = r_max <= tol * q
         settled = it > opt.slow_after
+        by_norm = ""
         if settled and not res_ok and opt.force_norm_tol is not None and flux is not None and len(flux):
-            res_ok = float(np.linalg.norm(R[free])) <= opt.force_norm_tol * float(np.linalg.norm(f_int[flux]))
+            r2, f2 = float(np.linalg.norm(R[free])), float(np.linalg.norm(f_int[flux]))
+            res_ok = r2 <= opt.force_norm_tol * f2
+            by_norm = f"accepted by the force-norm criterion (||R|| {r2:.3g} N <= {opt.force_norm_tol:g} x {f2:.3g} N)" if res_ok else ""
         # a node cycling between two near-equilibria (a contact point at a facet edge or stick/slip
         # boundary) keeps the correction large while the residual dips inside the tolerance once
         # per cycle (measured: period-3 cycles 0.1 / 0.016 / 0.0044 N, q ~ 0.5 N): once slow, a
@@ -418,8 +421,9 @@ def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt,
             # a period-4 cycle at |R| = 0.008-0.16 N, far inside the tolerance)
             refusals = refusals + 1 if refusal is not None else refusals
             if refusal is None or refusals > opt.status_refusals:
+                rec.reason = by_norm
                 if refusal is not None:
-                    rec.reason = f"accepted within tolerance although {refusal[0].lower()}{refusal[1:]}"
+                    rec.reason = "; ".join(r for r in (by_norm, f"accepted within tolerance although {refusal[0].lower()}{refusal[1:]}") if r)
                 rec.converged = True
                 system.hook("accept_increment", u)
                 return u, True, f_int
