@@ -74,13 +74,14 @@ class FootModel:
     info: dict = field(default_factory=dict)
     initial_increment: float = 0.25  # first increment of each loading step (fraction)
     tendons: list = field(default_factory=list)  # SlidingCable per extrinsic tendon (slip)
+    _cable_set: CableSet | None = field(default=None, init=False, repr=False)
 
     def contributions(self) -> list:
         """What the solver adds to the model's own elements and contact: the sliding tendons
         (one CableSet, built once per FootModel so results read the state the solve used)."""
         if not self.tendons:
             return []
-        if getattr(self, "_cable_set", None) is None:
+        if self._cable_set is None:
             self._cable_set = CableSet(self.tendons, self.model.nodes)
         return [self._cable_set]
 
