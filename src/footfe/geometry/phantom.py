@@ -52,7 +52,8 @@ from scipy import ndimage
 
 from footfe.errors import FootFEError
 from footfe.geometry import labels as L
-from footfe.geometry.sdf import Ellipsoid, Primitive, RoundBox, RoundCone, Sphere, Union, direction, frame
+from footfe.geometry.sdf import (Cylinder, Difference, Ellipsoid, Intersection, Primitive, RoundBox, RoundCone, Sphere,
+                                 Union, direction, frame)
 
 
 class PhantomError(FootFEError, ValueError):
@@ -251,12 +252,22 @@ def _ray_bones(p: PhantomParams) -> tuple[dict[str, Primitive], dict]:
     dome_top = heel_z + 61 * s
     tb[2] = dome_top - 15 * s
     head_c = nav_c + np.array([-14 * s, -2 * s, 1 * s])
+    # talar trochlea: a cylinder about the medio-lateral ankle axis (sagittal radius ~18-21 mm,
+    # width ~28 mm in adult tali), kept above the subtalar facets; the tibia is cut by the same
+    # cylinder below, so the mortise is congruent and the joint turns about this axis instead of
+    # sliding (an incongruent dome let the talus slide 2 mm and moved the contact off the axis)
+    r_troch = 18 * s
+    axis_c = np.array([tb[0], tb[1], dome_top - r_troch])
+    trochlea = Cylinder(tuple(axis_c), r_troch, 14 * s, 2.5 * s, frame((0.0, 1.0, 0.0)))
     bones["talus"] = Union([
-        Ellipsoid(tuple(tb), (18 * s, 14 * s, 15 * s), frame(direction(8, 8))),
-        RoundCone(tuple(tb + np.array([8 * s, 2 * s, -1 * s])), tuple(head_c), 11 * s, 10 * s),
-        Sphere(tuple(head_c), 12.5 * s),
-        Ellipsoid(tuple(tb + np.array([-4 * s, -8 * s, -8 * s])), (10 * s, 8 * s, 7 * s)),  # lateral process
-    ], k=3 * s)
+        Union([
+            Ellipsoid(tuple(tb), (16 * s, 13.5 * s, 12 * s), frame(direction(8, 8))),
+            RoundCone(tuple(tb + np.array([8 * s, 2 * s, -1 * s])), tuple(head_c), 11 * s, 10 * s),
+            Sphere(tuple(head_c), 12.5 * s),
+            Ellipsoid(tuple(tb + np.array([-4 * s, -8 * s, -8 * s])), (10 * s, 8 * s, 7 * s)),  # lateral process
+        ], k=3 * s),
+        Intersection([trochlea, RoundBox(tuple(axis_c + np.array([0, 0, 10 * s])), (30 * s, 30 * s, 16 * s), 0.0)]),
+    ], k=0.0)
     lm["ankle_centre"] = tb + np.array([0, 0, 4 * s])
     lm["talar_dome_top"] = np.array([tb[0], tb[1], dome_top])
     pitch = radians(p.calcaneal_pitch)
@@ -277,12 +288,16 @@ def _ray_bones(p: PhantomParams) -> tuple[dict[str, Primitive], dict]:
     # --- tibia and fibula up to the cut
     z_cut = dome_top + p.leg_cut_above_ankle
     plafond = np.array([tb[0] + 2 * s, tb[1] + 2 * s, dome_top + 9 * s])
-    bones["tibia"] = Union([
-        Ellipsoid(tuple(plafond), (19 * s, 21 * s, 12 * s)),
+    # distal tibia: a block whose lower face (13 mm above the axis) leaves a plafond arc of
+    # about +/- 45 deg over the trochlea once the trochlea's cylinder is cut out of it
+    block_bottom = axis_c[2] + 13 * s
+    bones["tibia"] = Difference(Union([
+        RoundBox((plafond[0], plafond[1], 0.5 * (block_bottom + plafond[2] + 8 * s)),
+                 (20 * s, 19 * s, 0.5 * (plafond[2] + 8 * s - block_bottom)), 4 * s),
         RoundCone(tuple(plafond + np.array([0, 0, 4 * s])), (tb[0] - 2 * s, tb[1] + 2 * s, z_cut + 10), 17 * s, 12.5 * s),
         # medial malleolus: its tip ~8 mm above the sustentaculum tali (the deltoid ligament spans it)
         Ellipsoid((tb[0] + 2 * s, tb[1] + 17.5 * s, dome_top - 4 * s), (9 * s, 5.5 * s, 13 * s)),
-    ], k=4 * s)
+    ], k=4 * s), trochlea)
     # lateral malleolus: beside the talus, its tip clear of the calcaneus (no bone-bone contact there)
     lat = np.array([tb[0] - 5 * s, tb[1] - 21.0 * s, dome_top - 7 * s])
     bones["fibula"] = Union([

@@ -2,8 +2,10 @@
 
 Each primitive evaluates on broadcastable coordinate arrays ``x, y, z`` (e.g. an open grid of shapes
 ``(nx,1,1), (1,ny,1), (1,1,nz)``) and returns a float32 array: negative inside, positive outside, in
-mm. Sphere, round cone and rounded box are exact distances; the ellipsoid is the usual first-order
-approximation (exact on the surface, good within a few mm of it).
+mm. Sphere, round cone, rounded box and capped cylinder are exact distances; the ellipsoid is the
+usual first-order approximation (exact on the surface, good within a few mm of it). Intersection and
+difference (``max(a, b)``, ``max(a, -b)``) are exact on the surface and bounds elsewhere; they make
+congruent joints, e.g. a tibial mortise cut by the talar trochlea's own cylinder.
 
 Example
 -------
@@ -158,6 +160,63 @@ class RoundBox(Primitive):
         c = np.asarray(self.centre, float)
         ext = np.abs(np.asarray(self.rot, float)) @ np.asarray(self.half, float)
         return c - ext, c + ext
+
+
+@dataclass
+class Cylinder(Primitive):
+    """Cylinder of ``radius`` about the first column of ``rot`` through ``centre``, flat ends at
+    +/- ``half_length`` along it, edges rounded by ``rounding`` (exact distance)."""
+
+    centre: tuple
+    radius: float
+    half_length: float
+    rounding: float = 0.0
+    rot: np.ndarray = field(default_factory=lambda: np.eye(3))
+
+    def sdf(self, x, y, z):
+        u, v, w = _local(x, y, z, self.centre, self.rot)
+        rr = float(self.rounding)
+        qr = np.sqrt(v * v + w * w) - (float(self.radius) - rr)
+        qa = np.abs(u) - (float(self.half_length) - rr)
+        outside = np.sqrt(np.maximum(qr, 0) ** 2 + np.maximum(qa, 0) ** 2)
+        return (outside + np.minimum(np.maximum(qr, qa), 0.0) - rr).astype(np.float32)
+
+    def bounds(self):
+        c = np.asarray(self.centre, float)
+        rot = np.abs(np.asarray(self.rot, float))
+        ext = rot[:, 0] * self.half_length + (rot[:, 1] + rot[:, 2]) * self.radius
+        return c - ext, c + ext
+
+
+@dataclass
+class Intersection(Primitive):
+    """Where all ``parts`` are inside: ``max`` of their distances."""
+
+    parts: list
+
+    def sdf(self, x, y, z):
+        d = self.parts[0].sdf(x, y, z)
+        for p in self.parts[1:]:
+            d = np.maximum(d, p.sdf(x, y, z))
+        return d
+
+    def bounds(self):
+        los, his = zip(*(p.bounds() for p in self.parts))
+        return np.max(los, axis=0), np.min(his, axis=0)
+
+
+@dataclass
+class Difference(Primitive):
+    """``base`` with ``cut`` removed: ``max(base, -cut)``."""
+
+    base: Primitive
+    cut: Primitive
+
+    def sdf(self, x, y, z):
+        return np.maximum(self.base.sdf(x, y, z), -self.cut.sdf(x, y, z))
+
+    def bounds(self):
+        return self.base.bounds()
 
 
 def smooth_union(a: np.ndarray, b: np.ndarray, k: float) -> np.ndarray:
