@@ -62,8 +62,9 @@ def test_pose_reaches_the_metatarsal_angle_without_tearing_elements(posed):
     assert (foot.nodes[calc, 2] - x0[calc, 2]).mean() > 2.0
 
 
-def test_anatomy_placed_and_loads_shared_by_pcsa(foot_model):
+def test_anatomy_placed_and_loads_shared_by_pcsa(foot_model, posed):
     fm, pad = foot_model
+    foot = posed[1]
     m = fm.model
     assert fm.info["ligament_elements"] >= 0.85 * atlas.n_ligament_elements()
     names = [b.name for b in m.truss_blocks]
@@ -79,7 +80,9 @@ def test_anatomy_placed_and_loads_shared_by_pcsa(foot_model):
         f = fm.loads(atlas.THESIS_TMF, alone).vector(m.n_dof).reshape(-1, 3)
         assert np.linalg.norm(f, axis=1).sum() == pytest.approx(forces[mu.name], rel=1e-9)
     ach = fm.muscles[0]
-    assert len(ach.nodes) == 30 and ach.direction[2] > 0.9  # pulls up the leg
+    # the thesis's 30 proximal nodes, or the whole cut where a coarse mesh has fewer
+    assert len(ach.nodes) == min(30, len(foot.node_sets["cut_achilles"])) >= 20
+    assert ach.direction[2] > 0.9  # pulls up the leg
     off = fm.loads(1000.0, {"flexor hallucis longus": 0.0, "flexor digitorum longus": 0.0}).vector(m.n_dof)
     assert np.linalg.norm(off.reshape(-1, 3), axis=1).sum() == pytest.approx(1000.0 * (1 - forces["flexor hallucis longus"] / atlas.THESIS_TMF
                                                                                      - forces["flexor digitorum longus"] / atlas.THESIS_TMF))

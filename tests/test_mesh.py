@@ -156,21 +156,31 @@ def test_bad_affine_and_preset(phantom):
 
 
 def test_smoothing_removes_voxel_terraces():
+    """A voxelised ball of bone in tissue, its skin a sphere of radius r + 3: smoothing must bring
+    the skin's nodes and facet normals onto the sphere (closed form) and keep every tet valid."""
     from footfe.mesh.tetmesh import MeshPreset
     h, n, r = 0.5, 56, 8.3
     c = (n - 1) / 2 * h
     g = np.arange(n) * h - c
     X, Y, Z = np.meshgrid(g, g, g, indexing="ij")
     vol = np.zeros((n, n, n), np.uint8)
-    vol[3:-3, 3:-3, 3:-3] = L.SOFT_TISSUE
+    vol[X ** 2 + Y ** 2 + Z ** 2 < (r + 3) ** 2] = L.SOFT_TISSUE
     vol[X ** 2 + Y ** 2 + Z ** 2 < r ** 2] = L.LABELS["talus"]
     A = np.diag([h, h, h, 1.0])
     A[:3, 3] = -c
     pr = MeshPreset("t", bone=1.5, soft=3.0, achilles=3.0, facet_size=1.2, facet_distance=0.15)
-    err = {}
+    err, off = {}, {}
     for smooth in (False, True):
         m = mesh_volume(vol, A, pr, smooth=smooth)
         assert (m.volumes() > 0).all()
         p = m.nodes[np.unique(m.surfaces["bone__talus"])]
         err[smooth] = np.linalg.norm(p, axis=1).std()      # roughness about the best-fit sphere
-    assert err[True] < 0.9 * err[False], err     # measured: 0.105 -> 0.084 mm
+        V = m.nodes[m.surfaces["skin"]]
+        nrm = np.cross(V[:, 1] - V[:, 0], V[:, 2] - V[:, 0])
+        cen = V.mean(axis=1)
+        cos = np.abs((nrm * cen).sum(1)) / np.linalg.norm(nrm, axis=1) / np.linalg.norm(cen, axis=1)
+        off[smooth] = np.degrees(np.arccos(np.clip(cos, 0, 1)))   # facet normal vs the sphere's
+    assert err[True] < 0.9 * err[False], err     # measured: 0.105 -> 0.084 mm (Taubin only, inside)
+    # the skin is a free boundary: projected onto the blurred label boundary (measured 12.4 -> 2.9 deg)
+    assert np.median(off[True]) < 5.0 and np.median(off[False]) > 8.0, (np.median(off[False]), np.median(off[True]))
+    assert np.percentile(off[True], 90) < 0.7 * np.percentile(off[False], 90)

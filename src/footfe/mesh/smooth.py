@@ -8,8 +8,15 @@ conforming and valid:
    on-the-cut-plane flag); nodes on one patch only are smoothed, nodes on two or more patches (junction
    curves: skin/cut rim, joint-space rims, pinch copies) and cut-plane nodes stay fixed;
 2. Taubin lambda/mu smoothing (no shrinkage) of those surface nodes over their surface neighbours;
-3. the surface displacement is extended into the volume by Jacobi iterations of a graph Laplacian;
-4. surface moves are clamped to ``max_move`` (terraces are about half a voxel high); any tet that
+3. when the label volume is given, each smoothed node is then projected onto the 0.5 level set of
+   its region's indicator blurred by a Gaussian of ``sigma`` mm (the bone's for a bone surface, the
+   whole foot's for the skin, the tendon's for the Achilles): that level set is smooth and lies
+   within a few hundredths of a mm of the true boundary for curvature radii well above ``sigma``,
+   which Taubin alone cannot reach (it only averages the terraces: on the coarse phantom 10 % of the
+   tibial plafond's facets stayed > 30 deg off the dome's normal, and joint contact forces followed
+   those facets instead of the joint's axis);
+4. the surface displacement is extended into the volume by Jacobi iterations of a graph Laplacian;
+5. surface moves are clamped to ``max_move`` (terraces are about half a voxel high); any tet that
    would become inverted, or drop below min(its own min dihedral, ``min_dihedral``), has its nodes'
    displacement halved, repeatedly, then reverted.
 
@@ -19,8 +26,9 @@ All vectorised (scipy.sparse); lengths in mm.
 from __future__ import annotations
 
 import numpy as np
-from scipy import sparse
+from scipy import ndimage, sparse
 
+from footfe.geometry import labels as L
 from footfe.mesh.quality import tet_quality
 from footfe.mesh.surfaces import face_table
 
@@ -34,8 +42,12 @@ def _adjacency(edges: np.ndarray, n: int) -> sparse.csr_matrix:
 
 def smooth_surfaces(mesh, iterations: int = 15, lam: float = 0.5, mu: float = -0.53,
                     max_move: float = 0.4, volume_iterations: int = 30, min_dihedral: float = 5.0,
-                    cut_tol: float = 0.3) -> dict:
-    """Smooth ``mesh`` in place (see module docstring). Returns statistics (moved nodes, max move)."""
+                    cut_tol: float = 0.3, volume: tuple | None = None, sigma: float = 0.75) -> dict:
+    """Smooth ``mesh`` in place (see module docstring). Returns statistics (moved nodes, max move).
+
+    ``volume``: ``(labels, spacing, origin)`` of the label volume the mesh was made from (voxel
+    (i, j, k) centred at origin + (i, j, k) * spacing, mm); with it the surface nodes are projected
+    onto the smoothed label boundaries (step 3) and may move up to ``max(max_move, 1.5 voxels)``."""
     nodes, tets, lab = mesh.nodes, mesh.tets, mesh.tet_label
     n = len(nodes)
     tri, owner, nb = face_table(tets, lab)
@@ -69,6 +81,41 @@ def smooth_surfaces(mesh, iterations: int = 15, lam: float = 0.5, mu: float = -0
     for it in range(iterations):
         for f in (lam, mu):
             x = np.where(mv, x + f * (P @ x - x), x)
+    n_projected, n_caps = 0, 0
+    if volume is not None:
+        labels, spacing, origin = volume
+        spacing = np.asarray(spacing, float)
+        # free boundaries only (skin, joint-space faces of the bones, the tendon's free surface): the
+        # region whose boundary each is: its bone, the tendon, else the whole foot (skin)
+        region = np.where(pa != 0, -2, np.where(np.array([_is_bone(b) for b in pb]), pb,
+                                                np.where(pb == L.ACHILLES, L.ACHILLES, -1)))
+        node_region = np.full(n, -2, np.int64)
+        node_region[tri.ravel()] = np.repeat(region, 3)
+        proj = movable & (node_region != -2)
+        for r in np.unique(node_region[proj]):
+            idx = np.flatnonzero(proj & (node_region == r))
+            x[idx] = project_to_level_set(labels > 0 if r == -1 else labels == r, spacing, origin, x[idx], sigma)
+            n_projected += len(idx)
+        max_move = max(max_move, 1.5 * float(spacing.max()))
+        # a tet with all four nodes on a free boundary (a terrace's filling, or a bump) has nothing
+        # left once they lie on one smooth surface: remove it rather than keep the terrace
+        bface = np.zeros(len(tets), bool)
+        bface[owner[nb < 0]] = True
+        cand = np.flatnonzero(bface & proj[tets].all(axis=1))
+        if len(cand):
+            qc = tet_quality(x, tets[cand])
+            cap = cand[(qc["volume"] <= 0) | (qc["radius_ratio"] < 0.05)]
+            if len(cap):
+                keep = np.ones(len(tets), bool)
+                keep[cap] = False
+                used = np.zeros(n, bool)
+                used[tets[keep].ravel()] = True
+                remap = np.cumsum(used) - 1
+                tets, lab = remap[tets[keep]], lab[keep]
+                nodes, x, x0 = nodes[used], x[used], x0[used]
+                movable, on_surface, mv = movable[used], on_surface[used], mv[used]
+                mesh.tets, mesh.tet_label = tets, lab
+                n, n_caps = len(nodes), len(cap)
     disp = np.where(mv, x - x0, 0.0)
     ln = np.linalg.norm(disp, axis=1, keepdims=True)
     disp *= np.minimum(1.0, max_move / np.maximum(ln, 1e-12))      # terraces are ~half a voxel high
@@ -103,11 +150,62 @@ def smooth_surfaces(mesh, iterations: int = 15, lam: float = 0.5, mu: float = -0
         trial = x0 + disp * scale[:, None]
     mesh.nodes = trial
     mv_len = np.linalg.norm(trial - x0, axis=1)
-    stats = {"smoothed_surface_nodes": int(movable.sum()), "max_move_mm": float(mv_len.max()),
+    stats = {"smoothed_surface_nodes": int(movable.sum()), "projected_nodes": n_projected,
+             "cap_tets_removed": n_caps,
+             "max_move_mm": float(mv_len.max()),
              "mean_surface_move_mm": float(mv_len[movable].mean()) if movable.any() else 0.0,
              "tets_guarded": n_bad}
     mesh.info.setdefault("smoothing", stats)
     return stats
+
+
+def _is_bone(label) -> bool:
+    return 1 <= int(label) <= len(L.BONES)
+
+
+def project_to_level_set(mask: np.ndarray, spacing, origin, points: np.ndarray, sigma: float = 0.75,
+                         iterations: int = 5) -> np.ndarray:
+    """Points (n, 3), mm, moved onto the 0.5 level set of ``mask`` (a boolean voxel volume) blurred by
+    a Gaussian of ``sigma`` mm: Newton steps along the gradient of the trilinearly interpolated
+    field, each at most half a voxel. Points where the field is flat (far from the boundary) stay.
+    Like the mesher, this puts a boundary midway between inside and outside voxel centres; the blur
+    shifts it inwards by about sigma^2 / R on a surface of mean radius R.
+
+    The blur is evaluated on the mask's bounding box only (plus 4 sigma and two voxels).
+
+    >>> import numpy as np
+    >>> g = np.arange(40) * 0.5 - 10.0                 # voxel centres, mm
+    >>> X, Y, Z = np.meshgrid(g, g, g, indexing="ij")
+    >>> ball = X**2 + Y**2 + Z**2 < 6.25**2             # its boundary lies between voxel centres
+    >>> p = project_to_level_set(ball, (0.5, 0.5, 0.5), (-10.0, -10.0, -10.0), np.array([[6.6, 0.4, 0.2]]))
+    >>> bool(abs(np.linalg.norm(p) - 6.25) < 0.1)
+    True
+    """
+    h = np.asarray(spacing, float)
+    origin = np.asarray(origin, float)
+    pts = np.asarray(points, float)
+    if len(pts) == 0 or not mask.any():
+        return pts.copy()
+    box = ndimage.find_objects(mask.astype(np.uint8))[0]
+    pad = (np.ceil(4 * sigma / h) + 2).astype(int)
+    lo = np.maximum([b.start for b in box] - pad, 0)
+    hi = np.minimum([b.stop for b in box] + pad, mask.shape)
+    sub = mask[tuple(slice(lo[d], hi[d]) for d in range(3))].astype(np.float32)
+    phi = ndimage.gaussian_filter(sub, sigma / h, mode="constant") - np.float32(0.5)
+
+    def field(v):
+        return ndimage.map_coordinates(phi, v.T, order=1, mode="nearest")
+
+    v = (pts - origin) / h - lo
+    for _ in range(iterations):
+        f = field(v)
+        grad = np.stack([0.5 * (field(v + e) - field(v - e)) for e in 0.5 * np.eye(3)], axis=1) / 0.5
+        g2 = (grad ** 2).sum(axis=1)
+        ok = g2 > 1e-4                       # |grad| per voxel; flat far from the boundary
+        step = np.where(ok[:, None], -(f / np.maximum(g2, 1e-12))[:, None] * grad, 0.0)
+        ln = np.linalg.norm(step, axis=1, keepdims=True)
+        v = v + step * np.minimum(1.0, 0.5 / np.maximum(ln, 1e-12))
+    return (v + lo) * h + origin
 
 
 def improve_slivers(mesh, threshold: float = 5.0, rounds: int = 4) -> dict:
@@ -153,12 +251,17 @@ def improve_slivers(mesh, threshold: float = 5.0, rounds: int = 4) -> dict:
             break
         trial = nodes.copy()
         trial[cand[accept]] = new[cand[accept]]
-        # simultaneous moves interact: verify and drop the ones that made any incident tet worse than before
+        # simultaneous moves interact: verify and drop the ones that made any incident tet worse than
+        # before, in min dihedral angle or in radius ratio (a wedge can gain angle yet flatten)
+        rr_floor = np.minimum(tet_quality(nodes, tets[t_aff])["radius_ratio"], 0.1)
         for _ in range(5):
             qq = tet_quality(trial, tets[t_aff])
             qt = q.copy()
             qt[t_aff] = np.where(qq["volume"] > 0, qq["min_dihedral_deg"], -1.0)
-            worse = _row_min(sub, qt) < np.minimum(worst_old, threshold) - 1e-9
+            flat = np.zeros(len(tets))
+            flat[t_aff] = (qq["radius_ratio"] < rr_floor - 1e-12).astype(float)
+            worse = ((_row_min(sub, qt) < np.minimum(worst_old, threshold) - 1e-9)
+                     | (_row_min(sub, -flat) < 0))
             drop = accept & worse
             if not drop.any():
                 break

@@ -394,7 +394,7 @@ def mesh_volume(labels: np.ndarray, affine: np.ndarray, preset: str | MeshPreset
     if smooth:
         from footfe.mesh.smooth import improve_slivers, smooth_surfaces
         t_s = time.perf_counter()
-        smooth_surfaces(mesh)
+        smooth_surfaces(mesh, volume=(labels, spacing, origin))
         improve_slivers(mesh)
         mesh.info["time_s"]["smoothing"] = time.perf_counter() - t_s
     if with_surfaces:
