@@ -67,6 +67,9 @@ def test_anatomy_placed_and_loads_shared_by_pcsa(foot_model, posed):
     foot = posed[1]
     m = fm.model
     assert fm.info["ligament_elements"] >= 0.85 * atlas.n_ligament_elements()
+    lig = [b for b in m.truss_blocks if b.name == "LIGAMENTS"][0].elements
+    length = np.linalg.norm(m.nodes[lig[:, 1]] - m.nodes[lig[:, 0]], axis=1)
+    assert length.min() >= atlas.LIGAMENT_MIN_LENGTH - 1e-9   # none just bridges a joint space
     names = [b.name for b in m.truss_blocks]
     assert [n for n in names if n.startswith("FASCIA")] == [f"FASCIA{k}" for k in range(1, 6)]
     assert sum(b.area for b in m.truss_blocks if b.name.startswith("FASCIA")) == pytest.approx(290.7)

@@ -216,8 +216,10 @@ def _spread(points: np.ndarray, k: int) -> np.ndarray:
     return np.array(chosen)
 
 
-def place_ligament(nodes, lm: Landmarks, lig: atlas.Ligament, reach: float = 12.0) -> list[tuple[int, int]]:
-    """Attachment node pairs of one ligament: on the facing parts of its two bones, towards its side."""
+def place_ligament(nodes, lm: Landmarks, lig: atlas.Ligament, reach: float = 12.0,
+                   min_length: float = atlas.LIGAMENT_MIN_LENGTH) -> list[tuple[int, int]]:
+    """Attachment node pairs of one ligament: on the facing parts of its two bones, towards its
+    side, each at least ``min_length`` mm apart (so that no truss just bridges the joint space)."""
     A, B = lm.bone_nodes[lig.bone_a], lm.bone_nodes[lig.bone_b]
     xa, xb = nodes[A], nodes[B]
     da, _ = cKDTree(xb).query(xa)
@@ -235,10 +237,10 @@ def place_ligament(nodes, lm: Landmarks, lig: atlas.Ligament, reach: float = 12.
     pairs = []
     for a in picks:
         dist = np.linalg.norm(nodes[cb] - nodes[a], axis=1)
-        sb = ((nodes[cb] - centre) @ side if np.linalg.norm(side) > 0 else 0.0) - 0.5 * dist
-        b = int(cb[np.argmax(sb)])
-        if np.linalg.norm(nodes[b] - nodes[a]) > 0.5:
-            pairs.append((int(a), b))
+        sb = ((nodes[cb] - centre) @ side if np.linalg.norm(side) > 0 else 0.0) - 0.5 * np.abs(dist - min_length)
+        sb = np.where(dist >= min_length, sb, -np.inf)
+        if np.isfinite(sb).any():
+            pairs.append((int(a), int(cb[np.argmax(sb)])))
     return pairs
 
 
