@@ -87,8 +87,8 @@ def smooth_surfaces(mesh, iterations: int = 15, lam: float = 0.5, mu: float = -0
         spacing = np.asarray(spacing, float)
         # free boundaries only (skin, joint-space faces of the bones, the tendon's free surface): the
         # region whose boundary each is: its bone, the tendon, else the whole foot (skin)
-        region = np.where(pa != 0, -2, np.where(np.array([_is_bone(b) for b in pb]), pb,
-                                                np.where(pb == L.ACHILLES, L.ACHILLES, -1)))
+        is_bone = (pb >= 1) & (pb <= len(L.BONES))
+        region = np.where(pa != 0, -2, np.where(is_bone, pb, np.where(pb == L.ACHILLES, L.ACHILLES, -1)))
         node_region = np.full(n, -2, np.int64)
         node_region[tri.ravel()] = np.repeat(region, 3)
         proj = movable & (node_region != -2)
@@ -112,10 +112,10 @@ def smooth_surfaces(mesh, iterations: int = 15, lam: float = 0.5, mu: float = -0
                 used[tets[keep].ravel()] = True
                 remap = np.cumsum(used) - 1
                 tets, lab = remap[tets[keep]], lab[keep]
-                nodes, x, x0 = nodes[used], x[used], x0[used]
+                x, x0 = x[used], x0[used]
                 movable, on_surface, mv = movable[used], on_surface[used], mv[used]
                 mesh.tets, mesh.tet_label = tets, lab
-                n, n_caps = len(nodes), len(cap)
+                n, n_caps = len(x0), len(cap)
     disp = np.where(mv, x - x0, 0.0)
     ln = np.linalg.norm(disp, axis=1, keepdims=True)
     disp *= np.minimum(1.0, max_move / np.maximum(ln, 1e-12))      # terraces are ~half a voxel high
@@ -157,10 +157,6 @@ def smooth_surfaces(mesh, iterations: int = 15, lam: float = 0.5, mu: float = -0
              "tets_guarded": n_bad}
     mesh.info.setdefault("smoothing", stats)
     return stats
-
-
-def _is_bone(label) -> bool:
-    return 1 <= int(label) <= len(L.BONES)
 
 
 def project_to_level_set(mask: np.ndarray, spacing, origin, points: np.ndarray, sigma: float = 0.75,

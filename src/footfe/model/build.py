@@ -237,7 +237,7 @@ def place_ligament(nodes, lm: Landmarks, lig: atlas.Ligament, reach: float = 12.
     pairs = []
     for a in picks:
         dist = np.linalg.norm(nodes[cb] - nodes[a], axis=1)
-        sb = ((nodes[cb] - centre) @ side if np.linalg.norm(side) > 0 else 0.0) - 0.5 * np.abs(dist - min_length)
+        sb = ((nodes[cb] - centre) @ side if np.linalg.norm(side) > 0 else 0.0) - 0.5 * dist
         sb = np.where(dist >= min_length, sb, -np.inf)
         if np.isfinite(sb).any():
             pairs.append((int(a), int(cb[np.argmax(sb)])))
