@@ -189,3 +189,31 @@ def test_force_norm_criterion_accepts_a_slow_increment_only_once_settled_and_wit
     # and the state it accepts is the solution to about the tolerance
     err = np.abs(sol.u - exact.u).max() / np.abs(exact.u).max()
     assert err < 2e-2, err
+
+
+def test_stabilised_first_increment_ends_at_the_exact_equilibrium_of_a_mechanism():
+    """A straight, unstrained string of two tension-only trusses pulled sideways at its middle: at
+    the start its transverse stiffness is only the rounding's N0 / L (a mechanism). Closed form:
+    2 E A (l / L - 1) v / l = F with l = sqrt(L^2 + v^2). The springs of the stabilised first
+    increment must have carried real force (else this tests nothing) and none of it may remain."""
+    from scipy.optimize import brentq
+
+    from footfe.materials.truss import TrussElastic
+    from footfe.model.model import TrussBlock
+
+    L, E, A, F = 100.0, 260.0, 18.4, 50.0
+    nodes = np.array([[-L, 0, 0], [0, 0, 0], [L, 0, 0.0]])
+    string = TrussBlock("string", np.array([[0, 1], [1, 2]]), TrussElastic(E, smoothing=1e-3), A)
+    bc = Boundary(np.array([0, 0, 0, 2, 2, 2, 1]), np.array([0, 1, 2, 0, 1, 2, 2]), np.zeros(7))
+    step = Step("pull", bc, NodalLoads(np.array([4]), np.array([F])), Incrementation(0.5, 1.0, 1e-3, 1.0))
+    model = Model(nodes, [], [string], steps=[step])
+    v = brentq(lambda v: 2 * E * A * (np.hypot(L, v) / L - 1) * v / np.hypot(L, v) - F, 1e-6, L)
+    recs = []
+    sol = solve(model, SolverOptions(stabilize=1e-2, check_constraints=False, residual_tol=1e-8), on_increment=recs.append)
+    assert sol.converged
+    assert sol.u[1, 1] == pytest.approx(v, rel=1e-7)                 # measured: 22.1272010 mm both
+    first = recs[0].reason
+    assert first.startswith("stabilised first increment")
+    spring = float(first.split("spring forces ")[1].split(" N")[0])
+    assert spring > 0.1 * F / 2                                      # measured: ~10 N at half the load
+    assert all("stabilised" not in r.reason for r in recs[1:])      # the first increment only

@@ -47,7 +47,11 @@ class MaterialsConfig(_Strict):
     ligament: dict = {"type": "truss", "E": 260.0, "nu": 0.4, "no_compression": True}
     fascia: dict = {"type": "truss", "E": 350.0, "nu": 0.4, "no_compression": True}
     tendon: dict = {"type": "truss", "E": 450.0, "nu": 0.3, "no_compression": True}
-    cartilage_modulus: float = Field(1.01, gt=0, description="elastic-foundation joint contact modulus E_c, MPa")
+    cartilage_modulus: float = Field(1.01, gt=0, description="cartilage Young's modulus E_c, MPa (thesis: 1.01, Athanasiou et al. 1998)")
+    cartilage_poisson: float | None = Field(0.4, ge=0, lt=0.5, description=(
+        "cartilage Poisson ratio nu (thesis Table 2.2.2.1: 0.4): the joint's elastic foundation then uses the "
+        "layer's confined modulus E_c (1 - nu) / ((1 + nu) (1 - 2 nu)), 2.16 MPa, as the elastic-foundation "
+        "model of articular contact does (Blankevoort et al. 1991, Bei & Fregly 2004); null: E_c itself"))
     bone_contact_stiffness: float | None = Field(100.0, gt=0, description="extra slope once a joint's cartilage layer is squeezed through (bone on bone), MPa/mm; null = none")
 
 
@@ -96,6 +100,10 @@ class SolverConfig(_Strict):
     divergence_checks: int = Field(3, ge=1, description="consecutive residual increases taken as divergence")
     easy_iterations: int = Field(12, ge=1, description="increments converging in at most this many iterations (twice in a row) grow x1.5")
     initial_increment: float = Field(0.05, gt=0, le=1, description="first increment of each TMF trial, fraction of the step")
+    stabilize: float | None = Field(1e-4, gt=0, lt=1, description=(
+        "the first increment is held by a spring of this x each node's own stiffness to its start, then "
+        "solved again without it (ABAQUS's STABILIZE): the unloaded skeleton is a mechanism until its "
+        "joints close; null: off"))
     threads: int | None = Field(None, ge=1)
 
 

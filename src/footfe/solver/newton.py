@@ -53,6 +53,16 @@ class SolverOptions:
     backend: str = "auto"
     n_threads: int | None = None
     check_constraints: bool = True
+    # ABAQUS's *STATIC, STABILIZE, for the first increment only: a spring of stiffness
+    # stabilize * max_i |K_ii(u0)| (over the node's DOFs) on every free node ties that increment's
+    # motion to its start, so a model
+    # that is a mechanism until its contacts close and its ligaments tighten (a skeleton in soft
+    # tissue with joints at their initial gap) gets a bounded first step instead of a linearised
+    # lurch (measured on the foot with 6 mm ligaments: 37 mm under 1 N, every cutback inverted
+    # tissue). Once the stabilised increment converges it is solved again at the same load without
+    # the springs, so no accepted state carries their force. Stiff parts (bone: K_ii ~ 1e4 N/mm)
+    # get a real spring; soft tissue (~0.1 N/mm) next to none. None: off.
+    stabilize: float | None = None
     # Drucker check of every solid material before solving: constants unstable within these nominal
     # strains (and volume ratios) are rejected; the full report over wider ranges is the user's to ask
     # for (materials' check_stability), since the thesis foam and tissue sets fail at large strains.
@@ -111,10 +121,17 @@ class _System:
     def __init__(self, asm: Assembler, contributions):
         self.asm = asm
         self.contributions = list(contributions or [])
+        #: (spring stiffness per DOF, state the springs hold to) while an increment is stabilised
+        self.stabilization: tuple[np.ndarray, np.ndarray] | None = None
 
     def __call__(self, u: np.ndarray, tangent: bool = True):
         f, K, _ = self.asm.assemble(u, tangent=tangent)
         extras, symmetric = [], True
+        if self.stabilization is not None:
+            k_s, u_s = self.stabilization
+            f = f + k_s * (u - u_s)
+            if tangent:
+                extras.append(sp.diags(k_s, format="csr"))
         for c in self.contributions:
             fc, Kc, sym = c.evaluate(u, tangent)
             f = f + fc
@@ -273,7 +290,36 @@ class NewtonSolver:
             uc_target = vals_start + (vals_end - vals_start) * frac
             rec = IncrementRecord(step.name, summ.increments + 1, t + dt, dt, 0, False)
             flux = np.union1d(dofs_c, np.flatnonzero(f_ext))
+            stabilised = opt.stabilize is not None and not any(r.converged for r in self.history)
+            if stabilised:
+                # one isotropic spring per node (its stiffest direction), so that a node whose own
+                # direction is the mechanism's still gets one
+                k_node = np.abs(self.asm.assemble(u, tangent=True)[1].diagonal()).reshape(-1, 3).max(axis=1)
+                k_s = np.zeros(n)
+                k_s[part.free_dofs] = opt.stabilize * np.repeat(k_node, 3)[part.free_dofs]
+                system.stabilization = (k_s, u.copy())
             u_new, ok, f_new = _increment(system, self.lin, part, u, f_ext, dofs_c, uc_target, q_hist, opt, rec, flux)
+            if stabilised:
+                f_s = float(np.abs(k_s * (u_new - u)).sum()) if ok else 0.0
+                # the same load again with the springs released in three decades (a homotopy: the
+                # mechanism's state can lie far from where the springs held it) and then without
+                # them, each solve from the last: the accepted state is an equilibrium
+                rec2 = IncrementRecord(step.name, rec.increment, rec.time, rec.dt, 0, False)
+                for factor in (0.1, 0.01, 0.0):
+                    if not ok:
+                        break
+                    system.stabilization = (factor * k_s, u_new.copy()) if factor else None
+                    rec2 = IncrementRecord(step.name, rec.increment, rec.time, rec.dt, 0, False)
+                    u_new, ok, f_new = _increment(system, self.lin, part, u_new, f_ext, dofs_c, uc_target, q_hist,
+                                                  opt, rec2, flux)
+                    rec.iterations += rec2.iterations
+                    rec.residuals += rec2.residuals
+                    rec.corrections += rec2.corrections
+                system.stabilization = None
+                if f_s > 0:
+                    rec.converged = ok
+                    note = f"stabilised first increment (spring forces {f_s:.3g} N in all), springs released"
+                    rec.reason = (f"{note}; {rec2.reason}" if rec2.reason else note) if ok else f"{note}: {rec2.reason}"
             summ.iterations += rec.iterations
             self.history.append(rec)
             if self.on_increment:
