@@ -74,6 +74,8 @@ def test_anatomy_placed_and_loads_shared_by_pcsa(foot_model, posed):
     assert [n for n in names if n.startswith("FASCIA")] == [f"FASCIA{k}" for k in range(1, 6)]
     assert sum(b.area for b in m.truss_blocks if b.name.startswith("FASCIA")) == pytest.approx(290.7)
     assert len([p for p in m.contact_pairs]) == 21  # 20 joints + foot-pad
+    # cartilage as an elastic foundation of the layer's confined modulus (E 1.01 MPa, nu 0.4)
+    assert m.contact_pairs[0].interaction.normal.modulus == pytest.approx(1.01 * 0.6 / (1.4 * 0.2))
     # thesis muscle forces at the thesis TMF (Table 2.3.2.2)
     forces = fm.muscle_forces(atlas.THESIS_TMF)
     assert [round(v) for v in forces.values()] == [1620, 267, 130, 81, 91, 193]

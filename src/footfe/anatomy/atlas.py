@@ -150,11 +150,11 @@ LIGAMENT_AREA = 18.4  # mm^2 per truss element
 #: articular cartilage; the shortest in the foot (interosseous intermetatarsal, Lisfranc,
 #: interosseous talocalcaneal) are about 5-10 mm long (Sarrafian ch. 4). Without a floor the
 #: nearest-node placement put 10 % of the trusses straight across a joint space, 0.6-1.1 mm long:
-#: springs of EA/L ~ 5 kN/mm that weld the joint at that point. The anatomical 6 mm is not yet
-#: usable: without those welds the unloaded skeleton is a mechanism (slack ligaments, joint
-#: contact at its initial gap) and the first Newton step of the push-off moved the forefoot
-#: 37 mm under 1 N; 3 mm keeps enough of them stiff (a stabilised first increment would lift that).
-LIGAMENT_MIN_LENGTH = 3.0
+#: springs of EA/L ~ 5 kN/mm that weld the joint at that point. Without those welds the unloaded
+#: skeleton is a mechanism (slack ligaments, joints at their initial gap): the push-off's first
+#: Newton step moved the forefoot 37 mm under 1 N, which the solver's stabilised first increment
+#: (SolverOptions.stabilize) bounds.
+LIGAMENT_MIN_LENGTH = 6.0
 
 #: Plantar fascia: a fan from the medial calcaneal tubercle to the five proximal phalanges.
 FASCIA_E = 350.0  # MPa

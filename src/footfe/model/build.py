@@ -275,6 +275,21 @@ def tendon_routes(lm: Landmarks, foot_length: float) -> dict[str, dict]:
     return {k: {"pulley": world(p), "points": [world(q) for q in pts], "insertions": ins} for k, (p, pts, ins) in routes.items()}
 
 
+def foundation_modulus(E: float, nu: float | None) -> float:
+    """Modulus (MPa) of the elastic foundation standing for a cartilage layer: the layer's confined
+    (aggregate) modulus E (1 - nu) / ((1 + nu) (1 - 2 nu)), since a thin layer pressed between bones
+    cannot expand sideways; ``nu`` None: E itself.
+
+    >>> round(foundation_modulus(1.01, 0.4), 3), foundation_modulus(1.01, None)
+    (2.164, 1.01)
+    """
+    if nu is None:
+        return float(E)
+    if not 0 <= nu < 0.5:
+        raise ModelError(f"cartilage Poisson ratio must be in [0, 0.5), got {nu}")
+    return float(E) * (1 - nu) / ((1 + nu) * (1 - 2 * nu))
+
+
 def forefoot_pad(foot, lm: Landmarks, thickness: float, size: float, margin: float = 8.0, gap: float = 0.05):
     """The foam pad under the forefoot (from 35 mm behind the metatarsal heads to beyond the toes),
     its top ``gap`` mm below the lowest plantar point so nothing starts in penetration."""
@@ -440,7 +455,8 @@ def build_foot_model(foot, pad, cfg: Config) -> FootModel:
     fixed = np.setdiff1d(fixed, ach_nodes)
     surfaces = {k.upper(): Surface(k.upper(), v) for k, v in foot.surfaces.items() if len(v)}
     pairs = []
-    joint = Interaction("CARTILAGE", ElasticFoundation(cfg.materials.cartilage_modulus,
+    joint = Interaction("CARTILAGE", ElasticFoundation(foundation_modulus(cfg.materials.cartilage_modulus,
+                                                                          cfg.materials.cartilage_poisson),
                                                        stop_stiffness=cfg.materials.bone_contact_stiffness,
                                                        smoothing=JOINT_ROUNDING))
     for a in L.ARTICULATIONS:
