@@ -55,13 +55,13 @@ class SolverOptions:
     check_constraints: bool = True
     # ABAQUS's *STATIC, STABILIZE, for the first increment only: a spring of stiffness
     # stabilize * max_i |K_ii(u0)| (over the node's DOFs) on every free node ties that increment's
-    # motion to its start, so a model
-    # that is a mechanism until its contacts close and its ligaments tighten (a skeleton in soft
-    # tissue with joints at their initial gap) gets a bounded first step instead of a linearised
-    # lurch (measured on the foot with 6 mm ligaments: 37 mm under 1 N, every cutback inverted
-    # tissue). Once the stabilised increment converges it is solved again at the same load without
-    # the springs, so no accepted state carries their force. Stiff parts (bone: K_ii ~ 1e4 N/mm)
-    # get a real spring; soft tissue (~0.1 N/mm) next to none. None: off.
+    # motion to its start, so a model that is a mechanism until its contacts close and its
+    # ligaments tighten (a skeleton in soft tissue with joints at their initial gap) gets a bounded
+    # first step instead of a linearised lurch (measured on the foot with 6 mm ligaments: 37 mm
+    # under 1 N, every cutback inverted tissue). Once the stabilised increment converges it is
+    # solved again at the same load with the springs at x0.1, x0.01 and none, so no accepted state
+    # carries their force. Stiff parts (bone: K_ii ~ 1e4 N/mm) get a real spring; soft tissue
+    # (~0.1 N/mm) next to none. None: off.
     stabilize: float | None = None
     # Drucker check of every solid material before solving: constants unstable within these nominal
     # strains (and volume ratios) are rejected; the full report over wider ranges is the user's to ask
@@ -300,11 +300,11 @@ class NewtonSolver:
                 system.stabilization = (k_s, u.copy())
             u_new, ok, f_new = _increment(system, self.lin, part, u, f_ext, dofs_c, uc_target, q_hist, opt, rec, flux)
             if stabilised:
+                held = ok
                 f_s = float(np.abs(k_s * (u_new - u)).sum()) if ok else 0.0
                 # the same load again with the springs released in three decades (a homotopy: the
                 # mechanism's state can lie far from where the springs held it) and then without
                 # them, each solve from the last: the accepted state is an equilibrium
-                rec2 = IncrementRecord(step.name, rec.increment, rec.time, rec.dt, 0, False)
                 for factor in (0.1, 0.01, 0.0):
                     if not ok:
                         break
@@ -316,7 +316,7 @@ class NewtonSolver:
                     rec.residuals += rec2.residuals
                     rec.corrections += rec2.corrections
                 system.stabilization = None
-                if f_s > 0:
+                if held:
                     rec.converged = ok
                     note = f"stabilised first increment (spring forces {f_s:.3g} N in all), springs released"
                     rec.reason = (f"{note}; {rec2.reason}" if rec2.reason else note) if ok else f"{note}: {rec2.reason}"
