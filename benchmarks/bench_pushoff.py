@@ -31,6 +31,7 @@ def main() -> None:
     from footfe.model.build import build_foot_model
     from footfe.model.model import Incrementation
     from footfe.results.load_path import ankle_moment_split
+    from footfe.results.motion import joint_motion
     from footfe.run import prepare_meshes, solver_options
     from footfe.solver.newton import NewtonSolver
 
@@ -75,6 +76,22 @@ def main() -> None:
         tot = sum(d.values())
         print(f"  {name:28s} {tot / 1e3:7.2f} N m  {100 * tot / sp['muscles_Nmm']:5.1f} %   "
               + ", ".join(f"{k} {v / 1e3:.2f}" for k, v in d.items() if abs(v) > 1.0))
+    # how the foot gives: each column bone's rotation on its proximal neighbour and how far it moved
+    # (the forefoot sliding back while every joint closes is column compression, not arch bending)
+    column = ["talus", "calcaneus", "navicular", "cuboid", "medial_cuneiform", "metatarsal1", "metatarsal2",
+              "metatarsal4", "proximal_phalanx2"]
+    jm = joint_motion(fm.model.nodes, solver.u, fm.landmarks.bone_nodes, fm.landmarks.frame)
+    print("bone                 dorsiflexion on its proximal neighbour (deg)   moved (mm: anterior, superior)")
+    for b in column:
+        d = jm[b]
+        rel = (d["relative"] or d)["rotation_deg"]["dorsiflexion"]
+        print(f"  {b:22s} {rel:6.2f} on {str(d['proximal'] or '-'):12s}  {d['translation_mm']['anterior']:6.2f} "
+              f"{d['translation_mm']['superior']:6.2f}")
+    x = fm.model.nodes + solver.u.reshape(-1, 3)
+    fascia = [b for b in fm.model.truss_blocks if b.name.startswith("FASCIA")]
+    strain = [float(np.linalg.norm(np.diff(x[b.elements[0]], axis=0)) / np.linalg.norm(np.diff(fm.model.nodes[b.elements[0]], axis=0)) - 1)
+              for b in fascia]
+    print("plantar fascia band strains (%): " + " ".join(f"{100 * e:.2f}" for e in strain))
 
 
 if __name__ == "__main__":
