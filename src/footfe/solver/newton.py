@@ -290,36 +290,10 @@ class NewtonSolver:
             uc_target = vals_start + (vals_end - vals_start) * frac
             rec = IncrementRecord(step.name, summ.increments + 1, t + dt, dt, 0, False)
             flux = np.union1d(dofs_c, np.flatnonzero(f_ext))
-            stabilised = opt.stabilize is not None and not any(r.converged for r in self.history)
-            if stabilised:
-                # one isotropic spring per node (its stiffest direction), so that a node whose own
-                # direction is the mechanism's still gets one
-                k_node = np.abs(self.asm.assemble(u, tangent=True)[1].diagonal()).reshape(-1, 3).max(axis=1)
-                k_s = np.zeros(n)
-                k_s[part.free_dofs] = opt.stabilize * np.repeat(k_node, 3)[part.free_dofs]
-                system.stabilization = (k_s, u.copy())
-            u_new, ok, f_new = _increment(system, self.lin, part, u, f_ext, dofs_c, uc_target, q_hist, opt, rec, flux)
-            if stabilised:
-                held = ok
-                f_s = float(np.abs(k_s * (u_new - u)).sum()) if ok else 0.0
-                # the same load again with the springs released in three decades (a homotopy: the
-                # mechanism's state can lie far from where the springs held it) and then without
-                # them, each solve from the last: the accepted state is an equilibrium
-                for factor in (0.1, 0.01, 0.0):
-                    if not ok:
-                        break
-                    system.stabilization = (factor * k_s, u_new.copy()) if factor else None
-                    rec2 = IncrementRecord(step.name, rec.increment, rec.time, rec.dt, 0, False)
-                    u_new, ok, f_new = _increment(system, self.lin, part, u_new, f_ext, dofs_c, uc_target, q_hist,
-                                                  opt, rec2, flux)
-                    rec.iterations += rec2.iterations
-                    rec.residuals += rec2.residuals
-                    rec.corrections += rec2.corrections
-                system.stabilization = None
-                if held:
-                    rec.converged = ok
-                    note = f"stabilised first increment (spring forces {f_s:.3g} N in all), springs released"
-                    rec.reason = (f"{note}; {rec2.reason}" if rec2.reason else note) if ok else f"{note}: {rec2.reason}"
+            if opt.stabilize is not None and not any(r.converged for r in self.history):
+                u_new, ok, f_new = self._stabilised_increment(part, u, f_ext, dofs_c, uc_target, q_hist, rec, flux)
+            else:
+                u_new, ok, f_new = _increment(system, self.lin, part, u, f_ext, dofs_c, uc_target, q_hist, opt, rec, flux)
             summ.iterations += rec.iterations
             self.history.append(rec)
             if self.on_increment:
@@ -358,6 +332,40 @@ class NewtonSolver:
         self.u, self.f_int = u, f_int
         self.summaries.append(summ)
         return summ
+
+    def _stabilised_increment(self, part, u, f_ext, dofs_c, uc_target, q_hist, rec, flux):
+        """The first increment with SolverOptions.stabilize: solved held by springs to its start, then
+        again at the same load with the springs released in three decades (a homotopy: the
+        mechanism's state can lie far from where the springs held it) and then without them, each
+        solve from the last, so the accepted state is an equilibrium. Returns like _increment."""
+        opt, system = self.options, self.system
+        # one isotropic spring per node (its stiffest direction), so that a node whose own
+        # direction is the mechanism's still gets one
+        k_node = np.abs(self.asm.assemble(u, tangent=True)[1].diagonal()).reshape(-1, 3).max(axis=1)
+        k_s = np.zeros(len(u))
+        k_s[part.free_dofs] = opt.stabilize * np.repeat(k_node, 3)[part.free_dofs]
+        system.stabilization = (k_s, u.copy())
+        try:
+            u_new, ok, f_new = _increment(system, self.lin, part, u, f_ext, dofs_c, uc_target, q_hist, opt, rec, flux)
+            if not ok:
+                return u_new, ok, f_new
+            f_s = float(np.abs(k_s * (u_new - u)).sum())
+            for factor in (0.1, 0.01, 0.0):
+                system.stabilization = (factor * k_s, u_new.copy()) if factor else None
+                rec2 = IncrementRecord(rec.step, rec.increment, rec.time, rec.dt, 0, False)
+                u_new, ok, f_new = _increment(system, self.lin, part, u_new, f_ext, dofs_c, uc_target, q_hist,
+                                              opt, rec2, flux)
+                rec.iterations += rec2.iterations
+                rec.residuals += rec2.residuals
+                rec.corrections += rec2.corrections
+                if not ok:
+                    break
+        finally:
+            system.stabilization = None
+        rec.converged = ok
+        note = f"stabilised first increment (spring forces {f_s:.3g} N in all), springs released"
+        rec.reason = (f"{note}; {rec2.reason}" if rec2.reason else note) if ok else f"{note}: {rec2.reason}"
+        return u_new, ok, f_new
 
     def solution(self) -> Solution:
         failed = [s for s in self.summaries if not s.converged]
