@@ -156,8 +156,11 @@ def test_bad_affine_and_preset(phantom):
 
 
 def test_smoothing_removes_voxel_terraces():
-    """A voxelised ball of bone in tissue, its skin a sphere of radius r + 3: smoothing must bring
-    the skin's nodes and facet normals onto the sphere (closed form) and keep every tet valid."""
+    """A voxelised ball of bone in tissue, its skin a sphere of radius r + 3: the supersampled,
+    blurred labels and the smoothing must bring the bone-tissue interface's and the skin's nodes and
+    facet normals onto the spheres (closed form) and keep every tet valid."""
+    from dataclasses import replace
+
     from footfe.mesh.tetmesh import MeshPreset
     h, n, r = 0.5, 56, 8.3
     c = (n - 1) / 2 * h
@@ -169,18 +172,26 @@ def test_smoothing_removes_voxel_terraces():
     A = np.diag([h, h, h, 1.0])
     A[:3, 3] = -c
     pr = MeshPreset("t", bone=1.5, soft=3.0, achilles=3.0, facet_size=1.2, facet_distance=0.15)
-    err, off = {}, {}
-    for smooth in (False, True):
-        m = mesh_volume(vol, A, pr, smooth=smooth)
-        assert (m.volumes() > 0).all()
-        p = m.nodes[np.unique(m.surfaces["bone__talus"])]
-        err[smooth] = np.linalg.norm(p, axis=1).std()      # roughness about the best-fit sphere
-        V = m.nodes[m.surfaces["skin"]]
+    raw = replace(pr, supersample=1, label_sigma=0.0)
+
+    def normal_error(m, name):          # facet normal vs the sphere's, deg
+        V = m.nodes[m.surfaces[name]]
         nrm = np.cross(V[:, 1] - V[:, 0], V[:, 2] - V[:, 0])
         cen = V.mean(axis=1)
         cos = np.abs((nrm * cen).sum(1)) / np.linalg.norm(nrm, axis=1) / np.linalg.norm(cen, axis=1)
-        off[smooth] = np.degrees(np.arccos(np.clip(cos, 0, 1)))   # facet normal vs the sphere's
-    assert err[True] < 0.9 * err[False], err     # measured: 0.105 -> 0.084 mm (Taubin only, inside)
-    # the skin is a free boundary: projected onto the blurred label boundary (measured 12.4 -> 2.9 deg)
-    assert np.median(off[True]) < 5.0 and np.median(off[False]) > 8.0, (np.median(off[False]), np.median(off[True]))
-    assert np.percentile(off[True], 90) < 0.7 * np.percentile(off[False], 90)
+        return np.degrees(np.arccos(np.clip(cos, 0, 1)))
+
+    err, bone, skin = {}, {}, {}
+    for key, preset, smooth in (("raw", raw, False), ("full", pr, True)):
+        m = mesh_volume(vol, A, preset, smooth=smooth)
+        assert (m.volumes() > 0).all()
+        assert tet_quality(m.nodes, m.tets)["min_dihedral_deg"].min() > 2.0
+        p = m.nodes[np.unique(m.surfaces["bone__talus"])]
+        err[key] = np.linalg.norm(p, axis=1).std()      # roughness about the best-fit sphere
+        bone[key], skin[key] = normal_error(m, "bone__talus"), normal_error(m, "skin")
+    # measured: radius scatter 0.105 -> 0.041 mm; bone facets 12.4 -> 1.5 deg (median), 24.9 ->
+    # 5.8 deg (p90); skin 13.3 -> 1.3 deg, 25.9 -> 3.9 deg
+    assert err["full"] < 0.5 * err["raw"], err
+    assert np.median(bone["raw"]) > 8.0 and np.median(skin["raw"]) > 8.0
+    assert np.median(bone["full"]) < 3.0 and np.percentile(bone["full"], 90) < 10.0, np.median(bone["full"])
+    assert np.median(skin["full"]) < 3.0 and np.percentile(skin["full"], 90) < 8.0, np.median(skin["full"])

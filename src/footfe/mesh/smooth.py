@@ -85,10 +85,14 @@ def smooth_surfaces(mesh, iterations: int = 15, lam: float = 0.5, mu: float = -0
     if volume is not None:
         labels, spacing, origin = volume
         spacing = np.asarray(spacing, float)
-        # free boundaries only (skin, joint-space faces of the bones, the tendon's free surface): the
-        # region whose boundary each is: its bone, the tendon, else the whole foot (skin)
+        # the region whose boundary each face is: on free boundaries its bone, the tendon, else the
+        # whole foot (skin); on a bone's interface with soft tissue or tendon the bone; on the
+        # tissue-tendon interface the tendon (bone-bone faces do not occur: joints are empty)
         is_bone = (pb >= 1) & (pb <= len(L.BONES))
-        region = np.where(pa != 0, -2, np.where(is_bone, pb, np.where(pb == L.ACHILLES, L.ACHILLES, -1)))
+        a_bone = (pa >= 1) & (pa <= len(L.BONES))
+        region = np.where(pa == 0, np.where(is_bone, pb, np.where(pb == L.ACHILLES, L.ACHILLES, -1)),
+                          np.where(a_bone & (pb > len(L.BONES)), pa,
+                                   np.where((pa == L.SOFT_TISSUE) & (pb == L.ACHILLES), L.ACHILLES, -2)))
         node_region = np.full(n, -2, np.int64)
         node_region[tri.ravel()] = np.repeat(region, 3)
         proj = movable & (node_region != -2)
@@ -101,7 +105,10 @@ def smooth_surfaces(mesh, iterations: int = 15, lam: float = 0.5, mu: float = -0
         # left once they lie on one smooth surface: remove it rather than keep the terrace
         bface = np.zeros(len(tets), bool)
         bface[owner[nb < 0]] = True
-        cand = np.flatnonzero(bface & proj[tets].all(axis=1))
+        # (all four on free boundaries: a cap reaching an interface would open it to the outside)
+        free_node = np.zeros(n, bool)
+        free_node[tri[pa == 0].ravel()] = True
+        cand = np.flatnonzero(bface & (proj & free_node)[tets].all(axis=1))
         if len(cand):
             qc = tet_quality(x, tets[cand])
             cap = cand[(qc["volume"] <= 0) | (qc["radius_ratio"] < 0.05)]
@@ -136,7 +143,7 @@ def smooth_surfaces(mesh, iterations: int = 15, lam: float = 0.5, mu: float = -0
     q0 = tet_quality(x0, ta)
     floor = np.minimum(q0["min_dihedral_deg"], min_dihedral)   # never below min(own, min_dihedral)
     rfloor = np.minimum(q0["radius_ratio"], 0.1)
-    for attempt in range(8):
+    for attempt in range(12):
         trial = x0 + disp * scale[:, None]
         q = tet_quality(trial, ta)
         bad = ((q["volume"] <= 0) | (q["min_dihedral_deg"] < floor - 1e-9)
@@ -144,8 +151,13 @@ def smooth_surfaces(mesh, iterations: int = 15, lam: float = 0.5, mu: float = -0
         if not bad.any():
             break
         n_bad = int(bad.sum())
-        bn = np.unique(ta[bad])
-        scale[bn] = 0.0 if attempt >= 6 else scale[bn] * 0.5
+        # hold back only the node of each bad tet that moved most: a cap tet (all four nodes on
+        # one smooth surface) needs just one node left off it, and halving all four would spread
+        # to every neighbour and undo the smoothing of the whole surface
+        tb = ta[bad]
+        mvd = np.linalg.norm(disp[tb] * scale[tb][:, :, None], axis=2)
+        bn = np.unique(tb[np.arange(len(tb)), mvd.argmax(axis=1)])
+        scale[bn] = 0.0 if attempt >= 10 else scale[bn] * 0.5
     else:
         trial = x0 + disp * scale[:, None]
     mesh.nodes = trial
@@ -280,3 +292,81 @@ def _row_min(m: sparse.csr_matrix, values: np.ndarray) -> np.ndarray:
     rows = np.repeat(np.arange(m.shape[0]), np.diff(m.indptr))
     np.minimum.at(out, rows, v)
     return out
+
+
+def collapse_surface_slivers(mesh, threshold: float = 2.0, cut_tol: float = 0.3) -> dict:
+    """Remove the slivers :func:`improve_slivers` cannot: tets whose four nodes all lie on surfaces
+    or interfaces (typically a ridge tet of a bone-soft interface, two faces on each side; four
+    nodes on one smooth surface make it flat whatever they do along it). Each is removed by
+    collapsing one of its edges (v merged into u, shortest first): the tets holding both vanish,
+    the others take u for v. An edge is admissible when u and v touch the same set of materials
+    and the same free boundary, v is not on the top cut, and the collapse inverts nothing, lowers
+    no changed tet below min(its own quality, ``threshold`` / radius ratio 0.05) and leaves every
+    face shared by at most two tets. A few tets per mesh: a loop over them is fine. Modifies
+    ``mesh`` (tets, labels, nodes renumbered)."""
+    if mesh.surfaces or mesh.node_sets:
+        raise ValueError("collapse_surface_slivers renumbers nodes: call it before the named surfaces are made")
+    nodes, tets, lab = mesh.nodes, mesh.tets, mesh.tet_label
+    n = len(nodes)
+    tri, owner, nb = face_table(tets, lab)
+    free = np.zeros(n, bool)
+    free[tri[nb < 0].ravel()] = True
+    surf = np.zeros(n, bool)
+    iface = (nb < 0) | (lab[owner] != lab[np.maximum(nb, 0)])
+    surf[tri[iface].ravel()] = True
+    sig = np.zeros(n, np.uint64)                        # materials around each node, as bits
+    np.bitwise_or.at(sig, tets.ravel(), np.repeat(np.left_shift(np.uint64(1), lab.astype(np.uint64) % 64), 4))
+    on_cut = nodes[:, 2] > nodes[:, 2].max() - cut_tol
+    q = tet_quality(nodes, tets)
+    slivers = np.flatnonzero((q["min_dihedral_deg"] < threshold) & surf[tets].all(axis=1))
+    alive = np.ones(len(tets), bool)
+    merged = np.arange(n)
+    done, failed = 0, 0
+    for t in slivers:
+        if not alive[t]:
+            continue
+        vs = tets[t]
+        edges = [(vs[i], vs[j]) for i in range(4) for j in range(i + 1, 4)]
+        edges.sort(key=lambda e: np.linalg.norm(nodes[e[0]] - nodes[e[1]]))
+        ok = False
+        for a, b in edges:
+            for u, v in ((a, b), (b, a)):
+                if sig[u] != sig[v] or free[u] != free[v] or on_cut[v]:
+                    continue
+                has_v = alive & (tets == v).any(axis=1)
+                both = has_v & (tets == u).any(axis=1)
+                change = np.flatnonzero(has_v & ~both)
+                new = tets[change].copy()
+                new[new == v] = u
+                qn = tet_quality(nodes, new)
+                qo = {k: q[k][change] for k in ("min_dihedral_deg", "radius_ratio")}
+                if not ((qn["volume"] > 0).all()
+                        and (qn["min_dihedral_deg"] >= np.minimum(qo["min_dihedral_deg"], threshold) - 1e-9).all()
+                        and (qn["radius_ratio"] >= np.minimum(qo["radius_ratio"], 0.05) - 1e-12).all()):
+                    continue
+                trial = tets.copy()
+                trial[change] = new
+                keep = alive & ~both
+                key = np.sort(trial[keep][:, [[0, 1, 2], [0, 1, 3], [0, 2, 3], [1, 2, 3]]].reshape(-1, 3), axis=1)
+                if np.unique(key, axis=0, return_counts=True)[1].max() > 2:
+                    continue
+                tets, alive = trial, keep
+                for k in ("min_dihedral_deg", "radius_ratio", "volume"):
+                    q[k][change] = qn[k]
+                merged[v] = u
+                ok = True
+                break
+            if ok:
+                break
+        done += ok
+        failed += not ok
+    if done:
+        used = np.zeros(n, bool)
+        used[tets[alive].ravel()] = True
+        remap = np.cumsum(used) - 1
+        mesh.tets = remap[tets[alive]]
+        mesh.tet_label = lab[alive]
+        mesh.nodes = nodes[used]
+    stats = {"surface_slivers": int(len(slivers)), "collapsed": int(done), "left": int(failed)}
+    mesh.info.setdefault("sliver_collapse", stats)
+    return stats

@@ -62,6 +62,11 @@ class MeshPreset:
     exude: bool = True
     perturb: bool = True
     joint_void: float = 2.0
+    #: the label volume is resampled this many times finer, each label's indicator blurred by
+    #: ``label_sigma`` mm (argmax), before CGAL sees it: its labelled-image domain then places the
+    #: boundaries on a smooth field instead of voxel terraces (1 = the volume as given)
+    supersample: int = 2
+    label_sigma: float = 0.4
     plantar: float | None = None       # max circumradius in the forefoot plantar pad (None: = soft)
     plantar_height: float = 22.0       # height of that pad region above the lowest skin point
     pad: float = 3.0                   # in-plane element edge of the foam pad (footfe.mesh.pad)
@@ -182,6 +187,101 @@ def carve_joint_spaces(labels: np.ndarray, spacing, max_gap: float = 2.0,
         out[sl][void] = L.BACKGROUND
         counts[a.name] = int(void.sum())
     return out, counts
+
+
+def smooth_labels(labels: np.ndarray, spacing, factor: int = 2, sigma: float = 0.4) -> np.ndarray:
+    """The label volume ``factor`` times finer, each voxel the label whose indicator, blurred by a
+    Gaussian of ``sigma`` mm and interpolated trilinearly, is largest there (background included:
+    its blurred indicator is one minus the others', the blur being linear).
+
+    A labelled-image mesher (CGAL's Mesh_3) puts each boundary where the trilinearly interpolated
+    labels change, so a 0.5 mm volume hands it terraces half a voxel high; on this field they are
+    gone and only the fine grid's own steps (half as high) remain. Fine voxel (i, j, k) is centred
+    at coarse index ((i, j, k) + 0.5) / factor - 0.5. Features thinner than about ``sigma`` (one-voxel
+    slivers of a label) disappear; joint spaces of 1 mm survive a 0.4 mm blur (the gap's own blurred
+    indicator is ~0.8 in its middle).
+
+    >>> import numpy as np
+    >>> g = np.arange(24) * 0.5 - 5.75
+    >>> X, Y, Z = np.meshgrid(g, g, g, indexing="ij")
+    >>> ball = (X**2 + Y**2 + Z**2 < 4.0**2).astype(np.uint8)
+    >>> fine = smooth_labels(ball, (0.5, 0.5, 0.5), 2, 0.4)
+    >>> fine.shape, round(float(fine.sum()) * 0.25**3 / (4 / 3 * np.pi * 4.0**3), 2)  # blur: -sigma^2/R
+    ((48, 48, 48), 0.97)
+    """
+    h = np.asarray(spacing, float)
+    f = int(factor)
+    if f < 1:
+        raise MeshError(f"supersampling factor must be >= 1, got {factor}")
+    out = labels
+    for d in range(3):
+        out = np.repeat(out, f, axis=d)
+    if sigma <= 0:
+        return np.ascontiguousarray(out)
+    sig = sigma / h
+    # only voxels near a boundary can change: a band where the labels differ within 2 voxels
+    # (the blurred 0.5 level lies within half a voxel of the voxel boundary for sigma <~ 1 voxel)
+    band = ndimage.maximum_filter(labels, size=5) != ndimage.minimum_filter(labels, size=5)
+    cb = np.argwhere(band).astype(np.int32) + 1        # (m, 3) coarse voxels (in ``lp``), sorted by i
+    del band
+    lp = np.pad(labels, 1, mode="edge")                # every band voxel has its 26 neighbours
+    # trilinear weights of fine sub-voxel s (offset o = (s + 0.5) / f - 0.5 coarse voxels) on the
+    # coarse neighbours -1, 0, +1 along one axis; separable, so the f^3 values of a coarse voxel
+    # come from its 27 neighbours by three small contractions
+    o = (np.arange(f) + 0.5) / f - 0.5
+    W = np.zeros((f, 3), np.float32)
+    W[:, 0] = np.maximum(-o, 0)
+    W[:, 2] = np.maximum(o, 0)
+    W[:, 1] = 1.0 - np.abs(o)
+    nb = np.stack(np.meshgrid(*[np.arange(-1, 2)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    best = np.zeros((len(cb), f, f, f), np.float32)
+    total = np.zeros((len(cb), f, f, f), np.float32)
+    win = np.zeros((len(cb), f, f, f), np.uint8)
+    pad = (np.ceil(3 * sig) + 2).astype(int)
+    for lab, box in enumerate(ndimage.find_objects(lp), start=1):
+        if box is None:
+            continue
+        lo = np.maximum([b.start for b in box] - pad, 0)
+        hi = np.minimum([b.stop for b in box] + pad, lp.shape)
+        a, b = np.searchsorted(cb[:, 0], [lo[0] + 1, hi[0] - 1])
+        c = cb[a:b]
+        ic = a + np.flatnonzero((c[:, 1] > lo[1]) & (c[:, 1] < hi[1] - 1) & (c[:, 2] > lo[2]) & (c[:, 2] < hi[2] - 1))
+        if ic.size == 0:
+            continue
+        mask = lp[tuple(slice(lo[d], hi[d]) for d in range(3))] == lab
+        li = cb[ic] - lo
+        if mask.size < 0.25 * lp.size:
+            # only band voxels within reach of this label's blur: a bone's box holds its
+            # neighbours' surfaces too
+            near = ndimage.maximum_filter(mask, size=tuple(2 * pad - 1))
+            keep = near[li[:, 0], li[:, 1], li[:, 2]]
+            ic, li = ic[keep], li[keep]
+            if ic.size == 0:
+                continue
+        ind = ndimage.gaussian_filter(mask.astype(np.float32), sig, mode="nearest")
+        st = np.array(ind.strides) // ind.itemsize
+        flat, nbo = ind.ravel(), nb @ st
+        for c0 in range(0, len(ic), 1 << 17):          # chunks keep the temporaries in cache
+            icc, lic = ic[c0:c0 + (1 << 17)], li[c0:c0 + (1 << 17)]
+            g = flat[(lic[:, 0] * st[0] + lic[:, 1] * st[1] + lic[:, 2] * st[2])[:, None] + nbo].reshape(-1, 3, 3, 3)
+            v = np.einsum("mijk,ai->majk", g, W)
+            v = np.einsum("majk,bj->mabk", v, W)
+            v = np.einsum("mabk,ck->mabc", v, W)
+            total[icc] += v
+            bi = best[icc]
+            w = v > bi
+            best[icc] = np.where(w, v, bi)
+            win[icc] = np.where(w, np.uint8(lab), win[icc])
+    win[(1.0 - total) > best] = 0
+    out = np.ascontiguousarray(out)
+    n1, n2 = out.shape[1], out.shape[2]
+    base = (((cb[:, 0] - 1).astype(np.int64) * f) * n1 + (cb[:, 1] - 1) * f) * n2 + (cb[:, 2] - 1) * f
+    flat = out.reshape(-1)
+    for a in range(f):
+        for b in range(f):
+            for c in range(f):
+                flat[base + (a * n1 + b) * n2 + c] = win[:, a, b, c]
+    return out
 
 
 @contextlib.contextmanager
@@ -363,19 +463,24 @@ def mesh_volume(labels: np.ndarray, affine: np.ndarray, preset: str | MeshPreset
     origin = A[:3, 3].copy()
     t0 = time.perf_counter()
     vol, void_counts = carve_joint_spaces(np.ascontiguousarray(labels, np.uint8), spacing, pr.joint_void)
+    f = int(pr.supersample)
+    vol = smooth_labels(vol, spacing, f, pr.label_sigma)
+    h_mesh = spacing / f
+    origin_mesh = origin - 0.5 * spacing + 0.5 * h_mesh       # centre of fine voxel (0, 0, 0)
     plantar_info = {}
     if pr.plantar is not None:
-        vol, plantar_info = mark_plantar_forefoot(vol, spacing, pr.plantar_height)
-    t1 = time.perf_counter()
-    pts, tets, ref = _cgal_mesh(vol, spacing, pr, seed)
+        vol, plantar_info = mark_plantar_forefoot(vol, h_mesh, pr.plantar_height)
+    t_lab = time.perf_counter()
+    pts, tets, ref = _cgal_mesh(vol, h_mesh, pr, seed)
     t2 = time.perf_counter()
     if len(tets) == 0:
         raise MeshError("CGAL returned no tetrahedra: is the label volume empty or too thin for the "
                         f"{pr.name!r} sizes?")
     # pygalmesh writes the image with voxel (i,j,k) at (i*h, j*h, k*h)
-    tet_label = _restore_labels(pts / spacing, tets, ref, vol)
+    tet_label = _restore_labels(pts / h_mesh, tets, ref, vol)
+    del vol
     tet_label[tet_label == PLANTAR_FOREFOOT] = L.SOFT_TISSUE
-    nodes = pts + origin
+    nodes = pts + origin_mesh
     used = np.unique(tets)
     remap = np.full(len(nodes), -1, np.int64)
     remap[used] = np.arange(len(used))
@@ -389,13 +494,15 @@ def mesh_volume(labels: np.ndarray, affine: np.ndarray, preset: str | MeshPreset
         "preset": pr.name, "preset_params": {k: getattr(pr, k) for k in pr.__dataclass_fields__},
         "spacing_mm": spacing.tolist(), "origin_mm": origin.tolist(),
         "joint_space_voxels": void_counts, "bone_nodes_split": n_split, **plantar_info,
-        "time_s": {"joint_spaces": t1 - t0, "cgal": t2 - t1},
+        "supersample": f, "label_sigma_mm": pr.label_sigma,
+        "time_s": {"joint_spaces_and_labels": t_lab - t0, "cgal": t2 - t_lab},
     })
     if smooth:
-        from footfe.mesh.smooth import improve_slivers, smooth_surfaces
+        from footfe.mesh.smooth import collapse_surface_slivers, improve_slivers, smooth_surfaces
         t_s = time.perf_counter()
         smooth_surfaces(mesh, volume=(labels, spacing, origin))
         improve_slivers(mesh)
+        collapse_surface_slivers(mesh)
         mesh.info["time_s"]["smoothing"] = time.perf_counter() - t_s
     if with_surfaces:
         from footfe.mesh.surfaces import add_named_surfaces
