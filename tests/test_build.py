@@ -6,6 +6,7 @@ import pytest
 from footfe.anatomy import atlas
 from footfe.anatomy.landmarks import find_landmarks, metatarsal_angle
 from footfe.config import Config
+from footfe.geometry import labels as L
 from footfe.geometry.phantom import cached_phantom
 from footfe.model.checks import check_constraints
 from footfe.model.model import tet_volumes
@@ -108,6 +109,21 @@ def test_anatomy_placed_and_loads_shared_by_pcsa(foot_model, posed):
     bn = fm.landmarks.bone_nodes
     assert ins["FLEXOR_HALLUCIS_LONGUS"] in bn["distal_phalanx1"] and ins["PERONEUS_LONGUS"] in bn["metatarsal1"]
     assert ins["TIBIALIS_POSTERIOR"] in bn["navicular"] and ins["FLEXOR_DIGITORUM_LONGUS_4"] in bn["distal_phalanx5"]
+    # each muscle pulls with a plantarflexing moment arm about the ankle near Delp's (x 0.94: TP 8,
+    # FHL 13, FDL 8, PB 10, PL 14 mm; measured on the coarse phantom 8.5, 13.8, 6.2, 8.3, 12.8 mm)
+    lm, x = fm.landmarks, m.nodes
+    delp = {"TIBIALIS_POSTERIOR": 8.3, "FLEXOR_HALLUCIS_LONGUS": 13.2, "FLEXOR_DIGITORUM_LONGUS_1": 7.5,
+            "PERONEUS_BREVIS": 10.2, "PERONEUS_LONGUS": 13.7}
+    for c in fm.tendons:
+        if c.name in delp:
+            pull = x[c.path[0]] - x[c.path[1]]        # the muscle pulls the tendon's first via point up
+            arm = np.cross(x[c.path[1]] - lm["ankle_centre"], pull / np.linalg.norm(pull)) @ lm.frame.lateral
+            assert 0.6 * delp[c.name] < abs(arm) < 1.4 * delp[c.name], (c.name, arm)
+    # no soft tissue is left spanning a modelled joint with every node on its two bones
+    soft = np.concatenate([b.elements for b in m.solid_blocks if b.name == "SOFT_TISSUE"])
+    for a in L.ARTICULATIONS:
+        on_a, on_b = np.isin(soft, bn[a.master]), np.isin(soft, bn[a.slave])
+        assert not ((on_a | on_b).all(1) & on_a.any(1) & on_b.any(1)).any(), a.name
 
 
 def test_achilles_bonded_to_the_calcaneus_only_and_its_tissue_channel_fixed_at_the_cut(foot_model):

@@ -75,8 +75,9 @@ class MeshPreset:
 PRESETS: dict[str, MeshPreset] = {
     "coarse": MeshPreset("coarse", bone=7.0, soft=14.0, achilles=8.0, facet_size=6.0, facet_distance=0.45,
                          min_facet_angle=20.0, plantar=7.0, pad=6.0),
-    "standard": MeshPreset("standard", bone=2.6, soft=6.5, achilles=3.6, facet_size=2.2,
-                           facet_distance=0.21, plantar=3.0, pad=3.0),
+    # sizes chosen for the thesis's counts (about 160k bone + 240k soft-tissue tets) on the phantom
+    "standard": MeshPreset("standard", bone=2.2, soft=3.2, achilles=3.6, facet_size=1.85,
+                           facet_distance=0.21, plantar=2.2, pad=3.0),
 }
 
 

@@ -248,6 +248,10 @@ def _snap(nodes, candidates: np.ndarray, point: np.ndarray) -> int:
     return int(candidates[np.argmin(np.linalg.norm(nodes[candidates] - point, axis=1))])
 
 
+#: Delp's talocrural joint centre in the same (calcaneus) frame as the routes (TENDON_ROUTES.md)
+DELP_ANKLE = np.array([48.8, 42.0, -7.9])
+
+
 def tendon_routes(lm: Landmarks, foot_length: float) -> dict[str, dict]:
     """Cable routes (via points in world mm) of the five extrinsic flexor tendons, from the published
     Delp (1990) paths in TENDON_ROUTES.md, scaled by foot length, plus insertion bones.
@@ -268,11 +272,21 @@ def tendon_routes(lm: Landmarks, foot_length: float) -> dict[str, dict]:
     s = 0.94 * foot_length / 250.0
     f = lm.frame
 
-    def world(p):
-        x, y, z = (np.asarray(p, float) * s)
-        return f.origin + x * f.anterior + y * f.superior + z * f.lateral
+    def world(p, about=None):
+        """Delp point -> world; ``about``: relative to the ankle centre (Delp's and ours), which
+        keeps the moment arm about the ankle whatever the heel-to-ankle offset of the foot."""
+        q = np.asarray(p, float)
+        base = f.origin if about is None else lm["ankle_centre"]
+        x, y, z = (q - (0.0 if about is None else DELP_ANKLE)) * s
+        return base + x * f.anterior + y * f.superior + z * f.lateral
 
-    return {k: {"pulley": world(p), "points": [world(q) for q in pts], "insertions": ins} for k, (p, pts, ins) in routes.items()}
+    # the muscle's line of action (the retro-malleolar pulley) and its first via point set the
+    # tendon's moment arm about the ankle: placed relative to the ankle centre (Delp's arms, x 0.94:
+    # TP 8, FHL 13, FDL 8, PB 10, PL 14 mm; in vivo 10-15 mm, Klein et al. 1996); the phantom's
+    # ankle sits 9 mm further forward and 10 mm higher over the heel than Delp's, which left TP and
+    # FDL with arms under 1 mm when every point was placed from the heel
+    return {k: {"pulley": world(p, "ankle"), "points": [world(q, "ankle" if i == 0 else None) for i, q in enumerate(pts)],
+                "insertions": ins} for k, (p, pts, ins) in routes.items()}
 
 
 def foundation_modulus(E: float, nu: float | None) -> float:
@@ -319,12 +333,19 @@ def joint_bridges(foot, lm: Landmarks, clearance: float) -> np.ndarray:
     if clearance <= 0:
         return out
     x = foot.nodes
+    st = foot.tets[soft]
     for a in L.ARTICULATIONS:
         A, Bn = lm.bone_nodes[a.master], lm.bone_nodes[a.slave]
         dA = cKDTree(x[A]).query(x, distance_upper_bound=clearance)[0]
         dB = cKDTree(x[Bn]).query(x, distance_upper_bound=clearance)[0]
         near = np.isfinite(dA) & np.isfinite(dB)
-        out[soft[near[foot.tets[soft]].all(axis=1)]] = True
+        # and a tet spanning the joint's rim with every node on one of the two bones, however
+        # large: it fills the joint recess and is crushed as the joint turns (measured: one such
+        # tet at the posterior talocrural rim, squeezed to J = 0.06, took 6 of the muscles' 26 N m)
+        on_a, on_b = np.zeros(len(x), bool), np.zeros(len(x), bool)
+        on_a[A], on_b[Bn] = True, True
+        spans = (on_a | on_b)[st].all(axis=1) & on_a[st].any(axis=1) & on_b[st].any(axis=1)
+        out[soft[near[st].all(axis=1) | spans]] = True
     return out
 
 
