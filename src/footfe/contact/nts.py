@@ -29,6 +29,7 @@ on the tangent plane (the global z axis if x is within 0.1 deg of n), t2 = n x t
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -97,9 +98,29 @@ def local_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return t1, np.cross(n, t1)
 
 
+#: per-model arrays every pair of a model needs (the solids' face table, node stiffness): made once
+#: per model, not once per pair (with 48 pairs over 100k nodes that was 15 s of set-up, now 1.5 s)
+_PER_MODEL: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def _cached(model: Model, name: str, make):
+    key = (id(model.nodes), model.nodes.shape, tuple(id(b.elements) for b in model.solid_blocks))
+    store = _PER_MODEL.setdefault(model, {})
+    if store.get("key") != key:
+        store.clear()
+        store["key"] = key
+    if name not in store:
+        store[name] = make()
+    return store[name]
+
+
 def _node_stiffness(model: Model) -> tuple[np.ndarray, np.ndarray]:
     """Per node: representative Young's modulus E (MPa) and element size L (mm) of the solids
     that contain it (mean over incident tets); 0 where no solid touches the node."""
+    return _cached(model, "stiffness", lambda: _node_stiffness_uncached(model))
+
+
+def _node_stiffness_uncached(model: Model) -> tuple[np.ndarray, np.ndarray]:
     n = model.n_nodes
     Esum, Lsum, cnt = np.zeros(n), np.zeros(n), np.zeros(n)
     X = model.nodes
@@ -123,15 +144,17 @@ def orient_outward(model: Model, tris: np.ndarray) -> np.ndarray:
     tris = np.asarray(tris, np.int64)
     if not len(tris) or not model.solid_blocks:
         return tris
-    from footfe.model.model import C3D4_FACES
-
-    tets = np.vstack([b.elements for b in model.solid_blocks])
-    f = tets[:, C3D4_FACES].reshape(-1, 3)
-    opp = tets[:, [3, 2, 0, 1]].reshape(-1)  # node not on face S1..S4
     n = model.n_nodes
     key = lambda t: np.sort(t, axis=1) @ np.array([n * n, n, 1], dtype=np.int64)  # noqa: E731
-    kf = key(f)
-    order = np.argsort(kf)
+
+    def face_index():
+        from footfe.model.model import C3D4_FACES
+
+        tets = np.vstack([b.elements for b in model.solid_blocks])
+        kf = key(tets[:, C3D4_FACES].reshape(-1, 3))
+        return kf, np.argsort(kf), tets[:, [3, 2, 0, 1]].reshape(-1)  # opp: node not on face S1..S4
+
+    kf, order, opp = _cached(model, "faces", face_index)
     kt = key(tris)
     pos = np.clip(np.searchsorted(kf, kt, sorter=order), 0, len(kf) - 1)
     hit = kf[order[pos]] == kt
