@@ -232,9 +232,13 @@ def _ray_bones(p: PhantomParams) -> tuple[dict[str, Primitive], dict]:
         bones[name] = RoundBox(tuple(zc), (half, hy * s, hz * s), 3.0 * s, frame(ax))
     cub_c = np.array([99 * s, -21 * s, p.forefoot_pad + 16.5 * s])
     cub_ax = direction(10, -8)
+    # the cuboid's proximal (calcaneal) facet rises to meet the calcaneus's anterior process, so the
+    # calcaneocuboid joint spans the height of both bones (without it the two met in an 8 mm strip
+    # on the cuboid's dorsal edge, 130 mm^2, and the cuboid hinged about it)
     bones["cuboid"] = Union([
         RoundBox(tuple(cub_c), (16.0 * s, 11.5 * s, 10.0 * s), 4.0 * s, frame(cub_ax)),
         Ellipsoid(tuple(cub_c + np.array([6 * s, -4 * s, -2 * s])), (10 * s, 10 * s, 8 * s), frame(cub_ax)),
+        Ellipsoid(tuple(cub_c + np.array([-9 * s, 1 * s, 9 * s])), (9 * s, 9.5 * s, 9 * s), frame(cub_ax)),
     ], k=3 * s)
     # navicular: a disc, lower medially (tuberosity)
     bones["navicular"] = Union([

@@ -294,8 +294,10 @@ def _row_min(m: sparse.csr_matrix, values: np.ndarray) -> np.ndarray:
     return out
 
 
-def collapse_surface_slivers(mesh, threshold: float = 2.0, cut_tol: float = 0.3) -> dict:
-    """Remove the slivers :func:`improve_slivers` cannot: tets whose four nodes all lie on surfaces
+def collapse_surface_slivers(mesh, threshold: float = 2.0, min_radius_ratio: float = 0.02,
+                             cut_tol: float = 0.3) -> dict:
+    """Remove the slivers :func:`improve_slivers` cannot: tets (min dihedral below ``threshold`` deg
+    or radius ratio below ``min_radius_ratio``, the quality report's limits) whose four nodes all lie on surfaces
     or interfaces (typically a ridge tet of a bone-soft interface, two faces on each side; four
     nodes on one smooth surface make it flat whatever they do along it). Each is removed by
     collapsing one of its edges (v merged into u, shortest first): the tets holding both vanish,
@@ -318,7 +320,8 @@ def collapse_surface_slivers(mesh, threshold: float = 2.0, cut_tol: float = 0.3)
     np.bitwise_or.at(sig, tets.ravel(), np.repeat(np.left_shift(np.uint64(1), lab.astype(np.uint64) % 64), 4))
     on_cut = nodes[:, 2] > nodes[:, 2].max() - cut_tol
     q = tet_quality(nodes, tets)
-    slivers = np.flatnonzero((q["min_dihedral_deg"] < threshold) & surf[tets].all(axis=1))
+    bad = (q["min_dihedral_deg"] < threshold) | (q["radius_ratio"] < min_radius_ratio)
+    slivers = np.flatnonzero(bad & surf[tets].all(axis=1))
     alive = np.ones(len(tets), bool)
     merged = np.arange(n)
     done, failed = 0, 0
