@@ -323,7 +323,6 @@ def collapse_surface_slivers(mesh, threshold: float = 2.0, min_radius_ratio: flo
     bad = (q["min_dihedral_deg"] < threshold) | (q["radius_ratio"] < min_radius_ratio)
     slivers = np.flatnonzero(bad & surf[tets].all(axis=1))
     alive = np.ones(len(tets), bool)
-    merged = np.arange(n)
     done, failed = 0, 0
     for t in slivers:
         if not alive[t]:
@@ -356,7 +355,6 @@ def collapse_surface_slivers(mesh, threshold: float = 2.0, min_radius_ratio: flo
                 tets, alive = trial, keep
                 for k in ("min_dihedral_deg", "radius_ratio", "volume"):
                     q[k][change] = qn[k]
-                merged[v] = u
                 ok = True
                 break
             if ok:
