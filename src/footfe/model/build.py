@@ -272,12 +272,12 @@ def tendon_routes(lm: Landmarks, foot_length: float) -> dict[str, dict]:
     s = 0.94 * foot_length / 250.0
     f = lm.frame
 
-    def world(p, about=None):
-        """Delp point -> world; ``about``: relative to the ankle centre (Delp's and ours), which
-        keeps the moment arm about the ankle whatever the heel-to-ankle offset of the foot."""
-        q = np.asarray(p, float)
-        base = f.origin if about is None else lm["ankle_centre"]
-        x, y, z = (q - (0.0 if about is None else DELP_ANKLE)) * s
+    def world(p, from_ankle=False):
+        """Delp point -> world, from the heel origin or (``from_ankle``) from the ankle centre
+        (Delp's and ours), which keeps the moment arm about the ankle whatever the foot's
+        heel-to-ankle offset."""
+        base, ref = (lm["ankle_centre"], DELP_ANKLE) if from_ankle else (f.origin, 0.0)
+        x, y, z = (np.asarray(p, float) - ref) * s
         return base + x * f.anterior + y * f.superior + z * f.lateral
 
     # the muscle's line of action (the retro-malleolar pulley) and its first via point set the
@@ -285,7 +285,7 @@ def tendon_routes(lm: Landmarks, foot_length: float) -> dict[str, dict]:
     # TP 8, FHL 13, FDL 8, PB 10, PL 14 mm; in vivo 10-15 mm, Klein et al. 1996); the phantom's
     # ankle sits 9 mm further forward and 10 mm higher over the heel than Delp's, which left TP and
     # FDL with arms under 1 mm when every point was placed from the heel
-    return {k: {"pulley": world(p, "ankle"), "points": [world(q, "ankle" if i == 0 else None) for i, q in enumerate(pts)],
+    return {k: {"pulley": world(p, True), "points": [world(q, i == 0) for i, q in enumerate(pts)],
                 "insertions": ins} for k, (p, pts, ins) in routes.items()}
 
 
