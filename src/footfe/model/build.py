@@ -489,8 +489,15 @@ def build_foot_model(foot, pad, cfg: Config) -> FootModel:
         for k, v in pad.surfaces.items():
             surfaces[k.upper()] = Surface(k.upper(), v + nf)
         ground = np.unique(pad.surfaces["pad_bottom"]) + nf
+        # surface to surface: under the hallux the pad folds, its top facets' normals differ by up
+        # to 5 deg, and a skin node crossing a facet edge turned its whole force (and its stick /
+        # slip state) every iteration: node to surface left Newton cycling at |R| 0.3-4 N
+        # (10-11 iterations per increment, accepted by the force norm); with 7 points per skin
+        # facet each crossing moves 1/7 of the force and the residual falls to 1e-5 N in 7-8
+        # (measured on the coarse phantom, benchmarks/bench_pushoff.py: 244 s instead of 533 s)
         pairs.append(ContactPair("FOOT_PAD", "PLANTAR_SKIN", "PAD_TOP",
-                                 Interaction("SKIN_PAD", Hard(), Coulomb(cfg.friction.mu)), adjust=PAD_ADJUST))
+                                 Interaction("SKIN_PAD", Hard(), Coulomb(cfg.friction.mu)), adjust=PAD_ADJUST,
+                                 formulation="SURFACE TO SURFACE"))
     # nodes that only belonged to removed joint-bridging tissue carry nothing: hold them
     used = np.zeros(len(nodes), bool)
     for b in blocks:
