@@ -263,3 +263,69 @@ def test_contact_tangent_equals_central_difference_of_contact_forces(small_slidi
     fd = (c.evaluate(u + e * v, False)[0] - c.evaluate(u - e * v, False)[0]) / (2 * e)
     err = np.linalg.norm(K @ v - fd) / np.linalg.norm(fd)
     assert err <= 1e-5, err
+
+
+def _cylinder_joint(renew: bool):
+    """A bone-like sector r 5..8 mm inside a shell r 8.5..11 mm (common axis z, gap 0.5 mm),
+    elastic-foundation contact of its outer face (slave) on the shell's inner face (master)."""
+    from footfe.contact.verification import face_triangles, two_blocks
+    from footfe.materials.elastic import LinearElastic
+    from footfe.model.model import Surface
+    from footfe.verification.box import box_tets
+
+    def sector(r0, r1, half_deg, cells):
+        p, t = box_tets((1.0, 1.0, 1.0), cells)
+        r, th = r0 + (r1 - r0) * p[:, 0], np.radians(half_deg) * (2 * p[:, 1] - 1)
+        return np.column_stack([r * np.cos(th), r * np.sin(th), 2.0 * p[:, 2]]), t, p
+
+    xi, ti, pi = sector(5.0, 8.0, 30.0, (3, 14, 2))
+    xo, to, po = sector(8.5, 11.0, 50.0, (2, 21, 2))
+    nodes, to = np.vstack([xi, xo]), to + len(xi)
+    pp = np.vstack([pi, po])
+    slave, master = face_triangles(pp, ti, 0, 1.0), face_triangles(pp, to, 0, 0.0)
+    mat = LinearElastic(7300.0, 0.3)
+    pair = ContactPair("joint", "S", "M", Interaction("CARTILAGE", ElasticFoundation(2.16)), small_sliding=True,
+                       renew_each_increment=renew)
+    return Model(nodes, two_blocks(("IN", ti, mat), ("OUT", to, mat)),
+                 surfaces={"S": Surface("S", slave), "M": Surface("M", master)}, contact_pairs=[pair]), len(xi)
+
+
+@pytest.mark.parametrize("renew", [False, True])
+def test_small_sliding_joint_turned_on_a_cylinder_carries_no_moment_once_renewed(renew):
+    """A frictionless contact on a cylinder transmits no moment about its axis (closed form: every
+    normal passes through it). The inner body, pushed 0.2 mm into the layer, turns 6 deg in 1 deg
+    increments. Held on their first facets, the slave points push along normals that no longer
+    point at the axis: a moment ~ F r sin(6 deg); renewed at each increment's start, it is gone
+    at the converged state and only one increment's turn (1 deg) is seen within an increment."""
+    from footfe.contact.nts import NodeToSurface
+
+    m, n_in = _cylinder_joint(renew)
+    c = NodeToSurface(m, m.contact_pairs[0])
+    X = m.nodes
+
+    def motion(deg):
+        a = np.radians(deg)
+        R = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1.0]])
+        u = np.zeros_like(X)
+        u[:n_in] = X[:n_in] @ R.T - X[:n_in] + [0.2 * np.cos(a), 0.2 * np.sin(a), 0.0]
+        return u.ravel()
+
+    def moment(u):
+        f = c.evaluate(u, False)[0].reshape(-1, 3)[:n_in]
+        x = X[:n_in] + u.reshape(-1, 3)[:n_in]
+        return float(np.cross(x, f)[:, 2].sum()), float(np.linalg.norm(f[:, :2].sum(0)))
+
+    for k in range(1, 7):
+        c.begin_increment(motion(k - 1))
+        M_inc, F = moment(motion(k))
+    c.begin_increment(motion(6))
+    M_conv, F = moment(motion(6))
+    assert F > 10.0  # the layer is loaded: ~2.16 MPa x 0.2 / 0.5 over ~ 8 x 0.7 x 2 mm^2
+    lag = F * 8.0 * np.sin(np.radians(6.0))
+    if renew:
+        # what is left is the facets' own scatter: |M| <= 0.9 N mm at 0..6 deg with fresh facets
+        # (a line-of-action offset under 0.07 mm on 0.7 mm chords)
+        assert abs(M_conv) < 0.1 * lag
+        assert abs(M_inc) < 0.35 * lag
+    else:
+        assert abs(M_conv) == pytest.approx(lag, rel=0.3)

@@ -564,6 +564,15 @@ class NodeToSurface:
         return f, K, sym
 
     def begin_increment(self, u_conv):
+        if self.small is not None and self.pair.renew_each_increment:
+            x = self.model.nodes + np.asarray(u_conv).reshape(-1, 3)
+            held, self.small = self.small, None
+            try:
+                pr = self._project(x)
+            finally:
+                self.small = held
+            ok = pr.tri >= 0  # a point off every master facet keeps the facet it had
+            self.small = (np.where(ok, pr.tri, held[0]), np.where(ok[:, None], pr.bary, held[1]))
         self.lam = self.lam_conv.copy()
         self._n_aug = 0
         self._status_check = self.status_conv.copy()

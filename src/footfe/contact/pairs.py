@@ -68,7 +68,14 @@ class ContactPair:
     in the first increment (reported).
     ``formulation``: 'NODE TO SURFACE' (contact at the slave nodes) or 'SURFACE TO SURFACE'
     (contact at ``integration_points`` quadrature points of each slave facet, on
-    ``integration_subdivisions``**2 sub-triangles; passes the contact patch test)."""
+    ``integration_subdivisions``**2 sub-triangles; passes the contact patch test).
+    ``renew_each_increment`` (small sliding only): the slave points' master facets are found again
+    on the converged state at the start of every increment and then held through its Newton
+    iterations. Held from the start instead, a slave point that has slid along a curved master
+    keeps its first facet's normal, which no longer points at the centre of curvature: a joint
+    turned by theta then resists with a moment ~ F r sin(theta) that a frictionless congruent
+    joint cannot carry. Renewing only between increments keeps each Newton solve smooth (no
+    facet-edge switching in the iterations)."""
 
     name: str
     slave: str
@@ -76,6 +83,7 @@ class ContactPair:
     interaction: Interaction = field(default_factory=Interaction)
     small_sliding: bool = False
     adjust: float | None = None
+    renew_each_increment: bool = False
     formulation: str = "NODE TO SURFACE"
     search_candidates: int = 8
     integration_points: int = 7

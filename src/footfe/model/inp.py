@@ -777,5 +777,7 @@ def contact_lines(model: Model, dialect: str = "abaqus") -> list[str]:
             opts.append("SMALL SLIDING")
         if pair.adjust is not None:
             opts.append(f"ADJUST={pair.adjust:.12g}")
+        if pair.small_sliding and pair.renew_each_increment:  # no keyword for it: said, not lost silently
+            out.append(f"** footfe: pair {pair.name} renews its small-sliding facets at each increment (ABAQUS and CalculiX hold them from the start)")
         out += ["*CONTACT PAIR, " + ", ".join(opts), f"{pair.slave}, {pair.master}"]
     return out
