@@ -80,6 +80,7 @@ class LoadingConfig(_Strict):
     mtp_extension: float = Field(20.0, ge=0, le=60, description="metatarsophalangeal extension, deg")
     muscle_shares: Literal["thesis", "delp1990"] = "thesis"
     joint_clearance: float = Field(4.0, ge=0, description="soft tissue within this distance of both bones of a modelled joint is removed (the joint contact carries that load; at 2 mm the thin tissue left in the joint recesses was pinched and inverted under load), mm")
+    cartilage_clearance: float = Field(2.5, ge=0, description="soft tissue with every node within this distance of two bones that no contact pair models (interphalangeal, intercuneiform, Lisfranc, intermetatarsal and sesamoid joints) is cartilage, a continuum with the cartilage's E and nu (thesis Table 2.2.2.1), not plantar fat; 0: off, mm")
     achilles_glides: bool = Field(True, description="the Achilles tendon slides in its paratenon: bonded to the calcaneus only, not to the soft tissue round it (bonded, it dragged a third of its force into the fixed leg cut)")
     achilles_free_radius: float = Field(0.0, ge=0, description="soft tissue of the cut within this distance of the Achilles is not fixed, mm (for a tendon bonded to the tissue, achilles_glides false: fixed right next to the loaded tendon, that tissue is sheared inside out)")
     cases: list[CaseConfig] = [

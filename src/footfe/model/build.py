@@ -349,6 +349,40 @@ def joint_bridges(foot, lm: Landmarks, clearance: float) -> np.ndarray:
     return out
 
 
+def cartilage_layers(foot, lm: Landmarks, clearance: float) -> np.ndarray:
+    """Soft-tissue tets lying between two bones that no contact pair models: every node within
+    ``clearance`` (mm) of both. These are the interphalangeal, intercuneiform, Lisfranc,
+    intermetatarsal and sesamoid joints, whose cartilage and interosseous ligaments the label map
+    lumps with the bulk tissue. Left as plantar fat (initial E ~ 0.11 MPa) the hallux's distal
+    phalanx hinged on its interphalangeal layer under the flexor hallucis longus and sheared the
+    skin under it inside out at TMF ~ 1.5 kN (measured on the coarse phantom). The thesis lists
+    cartilage as a tetrahedral continuum (Table 2.2.2.1: E 1.01 MPa, nu 0.4); the articulations'
+    own gaps are emptied by :func:`joint_bridges` and carried by their contact pairs instead."""
+    lab = foot.tet_label
+    soft = np.flatnonzero(lab == L.SOFT_TISSUE)
+    out = np.zeros(len(lab), bool)
+    if clearance <= 0 or not len(soft):
+        return out
+    x, st = foot.nodes, foot.tets[soft]
+    near_bones = np.zeros(len(soft), np.int64)
+    for b in L.BONES:
+        if len(lm.bone_nodes[b]):
+            d = cKDTree(x[lm.bone_nodes[b]]).query(x, distance_upper_bound=clearance)[0]
+            near_bones += np.isfinite(d)[st].all(axis=1)
+    out[soft[near_bones >= 2]] = True
+    return out
+
+
+def cartilage_material(mats):
+    """The cartilage continuum: neo-Hookean (Ogden, alpha = 2) with the small-strain E and nu of
+    the config's cartilage, which stays stable in the large compression a 1 mm layer sees (linear
+    elastic St Venant-Kirchhoff softens past ~40 % and collapses)."""
+    from footfe.materials.ogden import Ogden
+
+    nu = 0.4 if mats.cartilage_poisson is None else mats.cartilage_poisson
+    return Ogden.from_poisson((mats.cartilage_modulus / (2.0 * (1.0 + nu)),), (2.0,), nu=nu)
+
+
 def glide_achilles(nodes: np.ndarray, soft_tets: np.ndarray, achilles_tets: np.ndarray,
                    insertion: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Let the Achilles tendon slide in its paratenon: every node the tendon shares with the soft
@@ -384,7 +418,10 @@ def build_foot_model(foot, pad, cfg: Config) -> FootModel:
     lab = foot.tet_label
     bone = (lab >= 1) & (lab <= len(L.BONES))
     bridges = joint_bridges(foot, lm, cfg.loading.joint_clearance)
-    soft = (lab == L.SOFT_TISSUE) & ~bridges
+    layers = cartilage_layers(foot, lm, cfg.loading.cartilage_clearance) & ~bridges
+    if np.any(lab == L.ACHILLES):  # the tendon's paratenon split (glide_achilles) sees soft tissue only
+        layers &= ~np.isin(foot.tets, foot.tets[lab == L.ACHILLES]).any(axis=1)
+    soft = (lab == L.SOFT_TISSUE) & ~bridges & ~layers
     soft_tets = foot.tets[soft]
     split = copy = np.zeros(0, np.int64)
     if cfg.loading.achilles_glides and np.any(lab == L.ACHILLES):
@@ -394,6 +431,8 @@ def build_foot_model(foot, pad, cfg: Config) -> FootModel:
         SolidBlock("BONE", foot.tets[bone], material_from_dict(mats.bone)),
         SolidBlock("SOFT_TISSUE", soft_tets, material_from_dict(mats.soft_tissue)),
     ]
+    if layers.any():
+        blocks.append(SolidBlock("CARTILAGE", foot.tets[layers], cartilage_material(mats)))
     if np.any(lab == L.ACHILLES):
         blocks.append(SolidBlock("ACHILLES", foot.tets[lab == L.ACHILLES], material_from_dict(mats.achilles)))
     if pad is not None:
