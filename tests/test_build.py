@@ -166,3 +166,48 @@ def test_region_masks_put_each_mth_region_under_its_metatarsal_head(foot_model):
     assert np.all(np.diff(lat) > 0)
     heel = f.local(m.nodes[skin[masks["heel_medial"] | masks["heel_lateral"]]])
     assert heel[:, 0].max() < min(f.local(lm[f"MTH{k}"])[0] for k in range(1, 6)) - 60.0
+
+
+def test_tissue_between_unmodelled_joints_is_cartilage(foot_model):
+    """The interphalangeal, intercuneiform and intermetatarsal layers are a cartilage continuum
+    (thesis Table 2.2.2.1: E 1.01 MPa, nu 0.4), not plantar fat; no cartilage tet lies in an
+    articulation's gap (the contact pair carries that)."""
+    fm, _ = foot_model
+    m, bn = fm.model, fm.landmarks.bone_nodes
+    cart = next(b for b in m.solid_blocks if b.name == "CARTILAGE")
+    mat = cart.material
+    K0, mu0 = 2.0 / mat.D[0], sum(mat.mu)
+    assert 9 * K0 * mu0 / (3 * K0 + mu0) == pytest.approx(1.01, rel=1e-9)       # small-strain E
+    assert (3 * K0 - 2 * mu0) / (2 * (3 * K0 + mu0)) == pytest.approx(0.4, rel=1e-9)  # and nu
+    # compressed to 50 % and 30 % of its thickness it still stiffens (2nd PK S_xx, Voigt order)
+    s50, s30 = (float(mat.stress_tangent(np.diag([lam, 1.0, 1.0])[None])[0][0, 0]) for lam in (0.5, 0.3))
+    assert s30 < s50 < -0.9
+    x = m.nodes
+    near = lambda bone: np.isin(cart.elements, bn[bone]).any(axis=1)  # noqa: E731
+    for toe in ("1", "2", "5"):  # every toe's interphalangeal layers
+        prox = f"proximal_phalanx{toe}"
+        dist = "distal_phalanx1" if toe == "1" else f"middle_phalanx{toe}"
+        assert (near(prox) & near(dist)).sum() >= 3, toe
+    assert (near("intermediate_cuneiform") & near("lateral_cuneiform")).sum() >= 10
+    assert (near("medial_cuneiform") & near("metatarsal2")).sum() >= 10   # the Lisfranc joint
+    for a in L.ARTICULATIONS:  # none bridging a modelled joint: every node on its two bones
+        on_a, on_b = np.isin(cart.elements, bn[a.master]), np.isin(cart.elements, bn[a.slave])
+        assert not ((on_a | on_b).all(1) & on_a.any(1) & on_b.any(1)).any(), a.name
+    assert (tet_volumes(x, cart.elements) > 0).all()
+
+
+def test_ankle_ligaments_arise_from_the_malleoli(foot_model):
+    """The deltoid's parts start on the medial malleolus, the lateral collaterals on the lateral
+    one, near the ankle's axis (so plantarflexion barely stretches them), at least 6 mm long."""
+    fm, _ = foot_model
+    m, lm = fm.model, fm.landmarks
+    lig = next(t for t in m.truss_blocks if t.name == "LIGAMENTS")
+    for spec in atlas.LIGAMENTS:
+        if spec.region != "ankle":
+            continue
+        assert spec.origin in ("medial_malleolus", "lateral_malleolus"), spec.name
+        e = lig.elements[fm.cables[spec.name]]
+        assert len(e) == spec.bundles, spec.name
+        assert np.isin(e[:, 0], lm.bone_nodes[spec.bone_a]).all() and np.isin(e[:, 1], lm.bone_nodes[spec.bone_b]).all()
+        assert (np.linalg.norm(m.nodes[e[:, 0]] - lm[spec.origin], axis=1) <= atlas.ORIGIN_RADIUS + 1e-9).all(), spec.name
+        assert (np.linalg.norm(m.nodes[e[:, 1]] - m.nodes[e[:, 0]], axis=1) >= atlas.LIGAMENT_MIN_LENGTH - 1e-9).all()

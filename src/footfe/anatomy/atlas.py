@@ -52,21 +52,32 @@ class Ligament:
     bone_b: str
     bundles: int
     side: str
+    #: landmark that bone_a's attachment lies within ORIGIN_RADIUS of (None: anywhere facing bone_b)
+    origin: str | None = None
 
 
-def _lig(name, region, a, b, n, side) -> Ligament:
-    return Ligament(name, region, a, b, n, side)
+#: mm round a ligament's ``origin`` landmark that its bone_a attachments are taken from
+ORIGIN_RADIUS = 10.0
+
+
+def _lig(name, region, a, b, n, side, origin=None) -> Ligament:
+    return Ligament(name, region, a, b, n, side, origin)
 
 
 LIGAMENTS: tuple[Ligament, ...] = (
     # ---- ankle (talocrural): lateral collateral complex and deltoid
-    _lig("anterior talofibular", "ankle", "fibula", "talus", 3, "anterolateral"),
-    _lig("posterior talofibular", "ankle", "fibula", "talus", 3, "posterolateral"),
-    _lig("calcaneofibular", "ankle", "fibula", "calcaneus", 4, "lateral"),
-    _lig("tibionavicular (deltoid)", "ankle", "tibia", "navicular", 3, "anteromedial"),
-    _lig("tibiocalcaneal (deltoid)", "ankle", "tibia", "calcaneus", 3, "medial"),
-    _lig("anterior tibiotalar (deltoid)", "ankle", "tibia", "talus", 3, "anteromedial"),
-    _lig("posterior tibiotalar (deltoid)", "ankle", "tibia", "talus", 3, "posteromedial"),
+    # the ankle's collateral ligaments arise from the malleoli (the deltoid's layers from the medial
+    # malleolus's colliculi, the lateral three from the lateral malleolus; Sarrafian ch. 4), close
+    # to the joint's axis, so sagittal rotation barely stretches them: taken from the facing
+    # tibia anywhere, the anterior tibiotalar arose on the plafond's anterior lip and carried
+    # 4.1 of the muscles' 26 N m at 3.4 % strain by TMF 894 N
+    _lig("anterior talofibular", "ankle", "fibula", "talus", 3, "anterolateral", "lateral_malleolus"),
+    _lig("posterior talofibular", "ankle", "fibula", "talus", 3, "posterolateral", "lateral_malleolus"),
+    _lig("calcaneofibular", "ankle", "fibula", "calcaneus", 4, "lateral", "lateral_malleolus"),
+    _lig("tibionavicular (deltoid)", "ankle", "tibia", "navicular", 3, "anteromedial", "medial_malleolus"),
+    _lig("tibiocalcaneal (deltoid)", "ankle", "tibia", "calcaneus", 3, "medial", "medial_malleolus"),
+    _lig("anterior tibiotalar (deltoid)", "ankle", "tibia", "talus", 3, "anteromedial", "medial_malleolus"),
+    _lig("posterior tibiotalar (deltoid)", "ankle", "tibia", "talus", 3, "posteromedial", "medial_malleolus"),
     # ---- subtalar
     _lig("interosseous talocalcaneal", "subtalar", "talus", "calcaneus", 5, "interosseous"),
     _lig("cervical", "subtalar", "talus", "calcaneus", 2, "anterolateral"),

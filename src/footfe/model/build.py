@@ -221,6 +221,12 @@ def place_ligament(nodes, lm: Landmarks, lig: atlas.Ligament, reach: float = 12.
     """Attachment node pairs of one ligament: on the facing parts of its two bones, towards its
     side, each at least ``min_length`` mm apart (so that no truss just bridges the joint space)."""
     A, B = lm.bone_nodes[lig.bone_a], lm.bone_nodes[lig.bone_b]
+    if lig.origin is not None:
+        near = np.linalg.norm(nodes[A] - lm[lig.origin], axis=1) <= atlas.ORIGIN_RADIUS
+        if not near.any():
+            raise ModelError(f"ligament {lig.name!r}: no {lig.bone_a} node within {atlas.ORIGIN_RADIUS:g} mm of the "
+                             f"landmark {lig.origin!r}; check that landmark (it can be overridden in the config)")
+        A = A[near]
     xa, xb = nodes[A], nodes[B]
     da, _ = cKDTree(xb).query(xa)
     db, _ = cKDTree(xa).query(xb)
@@ -522,7 +528,9 @@ def build_foot_model(foot, pad, cfg: Config) -> FootModel:
     for a in L.ARTICULATIONS:
         ms, ss = f"{a.name}__{a.master}".upper(), f"{a.name}__{a.slave}".upper()
         if ms in surfaces and ss in surfaces:
-            pairs.append(ContactPair(a.name.upper(), ss, ms, joint, small_sliding=True))
+            # renewed each increment: the talus turns ~4 deg in the mortise by TMF 900 N, and on
+            # its first facets the talocrural contact resisted that with ~F r sin(theta) ~ 1.6 N m
+            pairs.append(ContactPair(a.name.upper(), ss, ms, joint, small_sliding=True, renew_each_increment=True))
     ground = np.zeros(0, np.int64)
     if pad is not None:
         for k, v in pad.surfaces.items():
