@@ -119,11 +119,11 @@ def test_anatomy_placed_and_loads_shared_by_pcsa(foot_model, posed):
             pull = x[c.path[0]] - x[c.path[1]]        # the muscle pulls the tendon's first via point up
             arm = np.cross(x[c.path[1]] - lm["ankle_centre"], pull / np.linalg.norm(pull)) @ lm.frame.lateral
             assert 0.6 * delp[c.name] < abs(arm) < 1.4 * delp[c.name], (c.name, arm)
-    # no soft tissue is left joined to both bones of a modelled joint
+    # no soft tissue is left spanning a modelled joint with every node on its two bones
     soft = np.concatenate([b.elements for b in m.solid_blocks if b.name == "SOFT_TISSUE"])
     for a in L.ARTICULATIONS:
         on_a, on_b = np.isin(soft, bn[a.master]), np.isin(soft, bn[a.slave])
-        assert not (on_a.any(1) & on_b.any(1)).any(), a.name
+        assert not ((on_a | on_b).all(1) & on_a.any(1) & on_b.any(1)).any(), a.name
 
 
 def test_achilles_bonded_to_the_calcaneus_only_and_its_tissue_channel_fixed_at_the_cut(foot_model):

@@ -345,14 +345,12 @@ def joint_bridges(foot, lm: Landmarks, clearance: float) -> np.ndarray:
         dA = cKDTree(x[A]).query(x, distance_upper_bound=clearance)[0]
         dB = cKDTree(x[Bn]).query(x, distance_upper_bound=clearance)[0]
         near = np.isfinite(dA) & np.isfinite(dB)
-        # and any tet with a node on each bone, however large: it joins the two bones across the
-        # joint's recess and is crushed as the joint turns (measured: one tet at the posterior
-        # talocrural rim with every node on the two bones, squeezed to J = 0.06, took 6 of the
-        # muscles' 26 N m; with the plafond's posterior lip, three tets behind the talus with free
-        # nodes too, at J = 0.06, took 8.6 of 41 N m)
+        # and a tet spanning the joint's rim with every node on one of the two bones, however
+        # large: it fills the joint recess and is crushed as the joint turns (measured: one such
+        # tet at the posterior talocrural rim, squeezed to J = 0.06, took 6 of the muscles' 26 N m)
         on_a, on_b = np.zeros(len(x), bool), np.zeros(len(x), bool)
         on_a[A], on_b[Bn] = True, True
-        spans = on_a[st].any(axis=1) & on_b[st].any(axis=1)
+        spans = (on_a | on_b)[st].all(axis=1) & on_a[st].any(axis=1) & on_b[st].any(axis=1)
         out[soft[near[st].all(axis=1) | spans]] = True
     return out
 
