@@ -299,11 +299,6 @@ def _ray_bones(p: PhantomParams) -> tuple[dict[str, Primitive], dict]:
         RoundBox((plafond[0], plafond[1], 0.5 * (block_bottom + plafond[2] + 8 * s)),
                  (20 * s, 19 * s, 0.5 * (plafond[2] + 8 * s - block_bottom)), 4 * s),
         RoundCone(tuple(plafond + np.array([0, 0, 4 * s])), (tb[0] - 2 * s, tb[1] + 2 * s, z_cut + 10), 17 * s, 12.5 * s),
-        # posterior lip (the "posterior malleolus"): the plafond reaches ~60 deg behind the top of the
-        # dome, ~45 deg in front. Cut off at 45 deg both ways, the joint's force, which points ~20 deg
-        # behind the top at push-off, gathered on the posterior rim's rounding (1043 of 1800 N at
-        # TMF 1490 N, up to 126 MPa on the bone stop, the talus pushed 0.95 mm into it)
-        RoundBox((tb[0] - 10 * s, tb[1] + 2 * s, axis_c[2] + 15 * s), (10 * s, 17 * s, 6 * s), 3 * s),
         # medial malleolus: its tip ~8 mm above the sustentaculum tali (the deltoid ligament spans it)
         Ellipsoid((tb[0] + 2 * s, tb[1] + 17.5 * s, dome_top - 4 * s), (9 * s, 5.5 * s, 13 * s)),
     ], k=4 * s), trochlea)
