@@ -528,8 +528,9 @@ def build_foot_model(foot, pad, cfg: Config) -> FootModel:
     for a in L.ARTICULATIONS:
         ms, ss = f"{a.name}__{a.master}".upper(), f"{a.name}__{a.slave}".upper()
         if ms in surfaces and ss in surfaces:
-            # renewed each increment: the talus turns ~4 deg in the mortise by TMF 900 N, and on
-            # its first facets the talocrural contact resisted that with ~F r sin(theta) ~ 1.6 N m
+            # renewed each increment: the talus turns 4-8 deg in the mortise by TMF 0.9-1.5 kN; held
+            # on its first facets the talocrural contact would resist that with F r sin(theta), an
+            # estimated 1.6 N m at 1174 N, r 20 mm and 4 deg (see ContactPair.renew_each_increment)
             pairs.append(ContactPair(a.name.upper(), ss, ms, joint, small_sliding=True, renew_each_increment=True))
     ground = np.zeros(0, np.int64)
     if pad is not None:
