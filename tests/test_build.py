@@ -184,7 +184,7 @@ def test_tissue_between_unmodelled_joints_is_cartilage(foot_model):
     assert s30 < s50 < -0.9
     x = m.nodes
     near = lambda bone: np.isin(cart.elements, bn[bone]).any(axis=1)  # noqa: E731
-    for toe in ("1", "2", "5"):  # every toe's interphalangeal layers
+    for toe in ("1", "2", "5"):  # the hallux's and two lesser toes' interphalangeal layers
         prox = f"proximal_phalanx{toe}"
         dist = "distal_phalanx1" if toe == "1" else f"middle_phalanx{toe}"
         assert (near(prox) & near(dist)).sum() >= 3, toe
