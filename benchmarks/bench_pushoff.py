@@ -92,6 +92,13 @@ def main() -> None:
     strain = [float(np.linalg.norm(np.diff(x[b.elements[0]], axis=0)) / np.linalg.norm(np.diff(fm.model.nodes[b.elements[0]], axis=0)) - 1)
               for b in fascia]
     print("plantar fascia band strains (%): " + " ".join(f"{100 * e:.2f}" for e in strain))
+    # bone on bone: slave points past the master surface, i.e. through the whole cartilage layer
+    from footfe.results.contact import contact_totals
+
+    deep = [(t["pair"], t["max_penetration_mm"], t["max_cpress_MPa"]) for t in contact_totals(fm.model)
+            if t["pair"] != "FOOT_PAD" and t["max_penetration_mm"] > 0.05]
+    print("joints squeezed through their layer (max penetration mm, max CPRESS MPa): "
+          + (", ".join(f"{n} {d:.2f} ({p:.0f})" for n, d, p in sorted(deep, key=lambda r: -r[1])) or "none"))
 
 
 if __name__ == "__main__":
