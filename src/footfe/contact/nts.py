@@ -413,6 +413,10 @@ class NodeToSurface:
             # force would not be the gradient of the contact energy and the tangent would be off by
             # 10-45 % (measured on the foot's joints)
             return Projection(tri, _plane_coordinates(xs, v), nrm, g)
+        return self._search(x, xs)
+
+    def _search(self, x: np.ndarray, xs: np.ndarray) -> Projection:
+        """Finite-sliding projection of the points ``xs`` on the master facets at positions ``x``."""
         v = x[self.tris]
         edge = float(np.linalg.norm(v[:, [1, 2, 0]] - v, axis=2).max())
         reach = float(self.reach.max()) if len(self.reach) else 0.0
@@ -566,11 +570,7 @@ class NodeToSurface:
     def begin_increment(self, u_conv):
         if self.small is not None and self.pair.renew_each_increment:
             x = self.model.nodes + np.asarray(u_conv).reshape(-1, 3)
-            held, self.small = self.small, None
-            try:
-                pr = self._project(x)
-            finally:
-                self.small = held
+            pr, held = self._search(x, self._points(x)), self.small
             ok = pr.tri >= 0  # a point off every master facet keeps the facet it had
             self.small = (np.where(ok, pr.tri, held[0]), np.where(ok[:, None], pr.bary, held[1]))
         self.lam = self.lam_conv.copy()
