@@ -7,6 +7,7 @@ import pytest
 
 from footfe.contact import ContactPair, Coulomb, ElasticFoundation, Exponential, Hard, Interaction, Linear, RigidPlane, Tabular
 from footfe.contact import verification as cv
+from footfe.contact.nts import SLIP, STICK
 from footfe.contact.search import project_points
 from footfe.errors import ModelError
 from footfe.model.model import Model, Step
@@ -263,6 +264,45 @@ def test_contact_tangent_equals_central_difference_of_contact_forces(small_slidi
     fd = (c.evaluate(u + e * v, False)[0] - c.evaluate(u - e * v, False)[0]) / (2 * e)
     err = np.linalg.norm(K @ v - fd) / np.linalg.norm(fd)
     assert err <= 1e-5, err
+
+
+@pytest.mark.parametrize("formulation,small_sliding", [("NODE TO SURFACE", False), ("NODE TO SURFACE", True),
+                                                        ("SURFACE TO SURFACE", False)])
+@pytest.mark.parametrize("slide", [5e-4, 5e-2])  # sticking / slipping
+def test_consistent_friction_tangent_equals_central_difference(formulation, small_sliding, slide):
+    """With ``tangent='consistent'`` the frictional pair's tangent is the derivative of its forces,
+    the tangent plane's rotation with a tilted, bent master included (without it: 4-8 % off)."""
+    import dataclasses
+
+    from footfe.contact.nts import NodeToSurface
+    from footfe.contact.verification import joint_model
+
+    m = joint_model(gap0=0.2, gap1=0.6, law=Hard(stiffness=50.0))
+    inter = Interaction("F", Hard(stiffness=50.0), Coulomb(0.3, stick_slope=20.0, tangent="consistent"))
+    pair = dataclasses.replace(m.contact_pairs[0], interaction=inter, small_sliding=small_sliding, formulation=formulation)
+    c = NodeToSurface(m, pair)
+    up = m.nodes[:, 2] > 1.0 + 1e-9
+    u0 = np.zeros((m.n_nodes, 3))
+    u0[up, 2] = -0.25
+    u0 = u0.ravel()
+    c.begin_increment(u0)
+    c.accept_increment(u0)  # closed points anchored here
+    c.begin_increment(u0)
+    u = u0.reshape(-1, 3).copy()
+    u[up] += [slide, -0.5 * slide, 0.0]
+    lo = ~up
+    X = m.nodes[lo]
+    u[lo, 2] += (0.05 * (X[:, 0] - 0.5) + 0.02 * np.sin(3 * X[:, 1])) * X[:, 2]
+    rng = np.random.default_rng(3)
+    u = (u + rng.normal(scale=2e-3, size=u.shape)).ravel()
+    f, K, sym = c.evaluate(u, True)
+    status = c._last["status"]
+    assert not sym and (status == (STICK if slide < 1e-3 else SLIP)).sum() >= 0.8 * (status > 0).sum() > 0
+    v = rng.normal(size=u.size)
+    e = 1e-7
+    fd = (c.evaluate(u + e * v, False)[0] - c.evaluate(u - e * v, False)[0]) / (2 * e)
+    err = np.linalg.norm(K @ v - fd) / np.linalg.norm(fd)
+    assert err <= 1e-6, err
 
 
 def _cylinder_joint(renew: bool):

@@ -15,9 +15,14 @@ Tangents (per unit area) with respect to g_T and p:
     slip   dtau/dg_T = -(mu p / |g_T|) (P - s s) (s = g_T/|g_T|, symmetric)
            dtau/dp   = -mu s                     (couples normal and tangential: unsymmetric)
 
-``tangent="symmetric"`` drops the dtau/dp coupling so the system matrix stays symmetric and
-CHOLMOD can factorise it; the solution is the same (only the Newton rate changes: the residual is
-exact). ``tangent="consistent"`` keeps it (unsymmetric: LU). At increment end a slipping node's
+and, since g_T = P(n) (x_s - x_a) turns with the master's normal, dg_T = P d(x_s - x_a) + dP (x_s - x_a)
+with dP = -(dn n + n dn): the rotation of the tangent plane (footfe.contact.nts adds it to the
+consistent tangent; unsymmetric).
+
+``tangent="symmetric"`` drops the dtau/dp coupling and the plane's rotation so the system matrix
+stays symmetric and CHOLMOD can factorise it; the solution is the same (only the Newton rate
+changes: the residual is exact). ``tangent="consistent"`` keeps both (unsymmetric: LU), and is the
+derivative of the contact forces (tests/test_contact.py checks it against central differences). At increment end a slipping node's
 anchor moves to x_s - (mu p / k_t) s, so the next increment starts from the elastic slip.
 
 >>> import numpy as np
@@ -59,8 +64,9 @@ class Coulomb:
 class ReturnMap:
     tau: np.ndarray  # (n, 3) traction on the slave (MPa)
     slip: np.ndarray  # (n,) bool
-    D: np.ndarray  # (n, 3, 3) dtau/dg_T
+    D: np.ndarray  # (n, 3, 3) dtau/dg_T composed with the projector: dtau = D d(x_s - x_a) at fixed n
     dtau_dp: np.ndarray  # (n, 3)
+    dtau_dg: np.ndarray  # (n, 3, 3) dtau/dg_T for g_T as a free 3-vector (D = dtau_dg P)
 
 
 def return_map(gT: np.ndarray, p: np.ndarray, mu: float, kt, P: np.ndarray) -> ReturnMap:
@@ -74,7 +80,7 @@ def return_map(gT: np.ndarray, p: np.ndarray, mu: float, kt, P: np.ndarray) -> R
     s = np.where(ng[:, None] > 0, gT / np.where(ng > 0, ng, 1.0)[:, None], 0.0)
     tau = np.where(slip[:, None], -limit[:, None] * s, trial)
     ratio = np.where(slip, limit / np.where(ng > 0, ng, 1.0), kt)
-    D = -ratio[:, None, None] * P
-    D[slip] += ratio[slip, None, None] * np.einsum("ni,nj->nij", s[slip], s[slip])
+    C = -ratio[:, None, None] * np.eye(3)[None]
+    C[slip] += ratio[slip, None, None] * np.einsum("ni,nj->nij", s[slip], s[slip])
     dtau_dp = np.where(slip[:, None], -mu * s, 0.0)
-    return ReturnMap(tau, slip, D, dtau_dp)
+    return ReturnMap(tau, slip, C @ P, dtau_dp, C)

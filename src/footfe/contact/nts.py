@@ -16,9 +16,10 @@ with the friction anchored at master point N^a (footfe.contact.friction). The ta
 
 plus the geometric term A_s p d2h/du2 (rotation of the master facet normal, see gap_hessian),
 which is symmetric: it is small for hard contact (relative size penetration / facet size) but
-dominates for a law that carries pressure across a finite gap (the elastic foundation). The
-tangential (friction) blocks leave out the rotation of the tangent plane. Frictionless and
-sticking contact is symmetric; sliding friction is symmetric with ``Coulomb.tangent='symmetric'``.
+dominates for a law that carries pressure across a finite gap (the elastic foundation).
+Frictionless contact is symmetric. With ``Coulomb.tangent='symmetric'`` the friction blocks are
+too (sliding's normal coupling and the tangent plane's rotation left out: CHOLMOD, linear Newton
+rate where they matter); ``'consistent'`` adds both (unsymmetric, LU) and is the exact derivative.
 
 Outputs per slave node (ABAQUS names): CPRESS (MPa), CSHEAR1/2 (MPa, traction on the slave
 along t1/t2), COPEN (mm, clearance; negative = penetration), CSTATUS (0 open, 1 stick, 2 slip;
@@ -207,6 +208,26 @@ def gap_hessian(X4: np.ndarray) -> np.ndarray:
         Xm[:, j] -= eps
         H[:, :, j] = (_gap_gradient(Xp.reshape(m, 4, 3)) - _gap_gradient(Xm.reshape(m, 4, 3))).reshape(m, 12) / (2 * eps)[:, None]
     return 0.5 * (H + H.transpose(0, 2, 1))
+
+
+def _normal_derivative(v: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """d n / d y_j (m, 3, 3, 3) of the unit normal n = c / |c|, c = (y_2 - y_1) x (y_3 - y_1), of
+    facets v = (y_1, y_2, y_3) (m, 3, 3): dn = (I - n n) dc / |c|, with dc/dy_1 = [e_2 - e_1]x,
+    dc/dy_2 = -[e_2]x, dc/dy_3 = [e_1]x ([a]x b = a x b). ``n`` gives the sign (a master whose
+    outward normal is -c)."""
+    e1, e2 = v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]
+    c = np.cross(e1, e2)
+    nc = np.linalg.norm(c, axis=1)
+    sign = np.sign((c * n).sum(1))
+
+    def skew(a):
+        z = np.zeros(len(a))
+        return np.stack([np.stack([z, -a[:, 2], a[:, 1]], 1), np.stack([a[:, 2], z, -a[:, 0]], 1),
+                         np.stack([-a[:, 1], a[:, 0], z], 1)], 1)
+
+    dc = np.stack([skew(e2 - e1), -skew(e2), skew(e1)], axis=1)  # (m, 3, 3, 3): node j, dc_i/dy_jk
+    proj = (np.eye(3)[None] - np.einsum("mi,mj->mij", n, n)) * (sign / nc)[:, None, None]
+    return np.einsum("mik,mjkl->mjil", proj, dc)
 
 
 def _scatter(nodes: np.ndarray, Ke: np.ndarray, n_dof: int) -> sp.csr_matrix:
@@ -536,6 +557,21 @@ class NodeToSurface:
                     rows = np.repeat(dt, dn.shape[1], axis=1).ravel()
                     cols = np.tile(dn, (1, dt.shape[1])).ravel()
                     mats.append(sp.csr_matrix((Kc.ravel(), (rows, cols)), shape=(self.n_dof, self.n_dof)))
+                    sym = False
+                if self.friction.tangent == "consistent" and self.plane is None:
+                    # the tangent plane turns with the current facet: dg_T = dP (x_s - x_a) = Q dn,
+                    # dn = sum_j B_j dy_j over the facet's nodes y_j
+                    fn = self.tris[pr.tri[ci]]
+                    Bn = _normal_derivative(x[fn], nc)  # (m, 3 facet nodes, 3, 3)
+                    d = xs[ci] - xa
+                    Q = -((d * nc).sum(1)[:, None, None] * np.eye(3) + np.einsum("mi,mj->mij", nc, d))
+                    CQB = np.einsum("mik,mkl,mjlq->mijq", rm.dtau_dg, Q, Bn)  # (m, 3, facet node, 3)
+                    Kr = -Wc[:, None, None, None, None] * np.einsum("ma,mijq->maijq", wT, CQB)
+                    dt = (3 * el_t[:, :, None] + np.arange(3)).reshape(m, -1)
+                    dn = (3 * fn[:, :, None] + np.arange(3)).reshape(m, -1)
+                    rows = np.repeat(dt, dn.shape[1], axis=1).ravel()
+                    cols = np.tile(dn, (1, dt.shape[1])).ravel()
+                    mats.append(sp.csr_matrix((Kr.reshape(m, -1).ravel(), (rows, cols)), shape=(self.n_dof, self.n_dof)))
                     sym = False
         if tangent:
             K = sum(mats[1:], mats[0]) if mats else sp.csr_matrix((self.n_dof, self.n_dof))
