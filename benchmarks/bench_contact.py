@@ -1,11 +1,15 @@
 """Benchmark: an Ogden block (plantar tissue) pressed with friction onto a hyperfoam (Plastazote)
 pad, footfe vs CalculiX 2.20 on the identical deck, in one run.
 
-    python benchmarks/bench_contact.py [--scale 1.0] [--no-ccx] [--press 1.5] [--slide 0.5]
+    python benchmarks/bench_contact.py [--scale 1.0] [--no-ccx] [--press 1.5] [--slide 0.5] [--small-sliding]
 
-scale 1.0 gives ~48k C3D4 tets (block 20 x 20 x 10 mm in 20 x 20 x 10 cells, pad 40 x 40 x 6.8 mm
-in 24 x 24 x 4 cells). Node-to-surface LINEAR contact (the CalculiX option that runs), mu = 0.5,
-stick slope = footfe's automatic one (written to the deck). Prints wall time, increments and
+scale 1.0 gives 37,824 C3D4 tets (block 20 x 20 x 10 mm in 20 x 20 x 10 cells, pad 40 x 40 x 6.8 mm
+in 24 x 24 x 4 cells), scale 1.3 48,168. Node-to-surface LINEAR contact, mu = 0.5,
+stick slope = footfe's automatic one (written to the deck). With finite sliding CalculiX stops on
+the hyperfoam pad (the block's corner node's correction cycles between two master facets while the
+residual is 1e-5 N, and its cutbacks only shrink the increment it compares against); with
+``--small-sliding`` (master facets found once, valid while the slide stays under a pad cell) it
+finishes. Prints wall time, increments and
 Newton iterations of both, and the total normal / tangential contact forces.
 """
 
@@ -34,7 +38,7 @@ from footfe.verification.calculix import ccx_path, read_dat
 
 
 def build(scale: float = 1.0, press: float = 1.5, slide: float = 0.5, mu: float = 0.5, k: float = 1.0,
-          pad: str = "hyperfoam") -> Model:
+          pad: str = "hyperfoam", small_sliding: bool = False) -> Model:
     c = lambda n: max(2, int(round(n * scale ** (1 / 3))))  # noqa: E731
     pn, pt = box_tets((40.0, 40.0, 6.8), (c(24), c(24), c(4)), origin=(-20.0, -20.0, -6.8))
     bn, bt = box_tets((20.0, 20.0, 10.0), (c(20), c(20), c(10)), origin=(-10.0, -10.0, 0.0))
@@ -55,7 +59,8 @@ def build(scale: float = 1.0, press: float = 1.5, slide: float = 0.5, mu: float 
 
     steps = [Step("press", bc(0.0, press), incrementation=Incrementation(0.25, 1.0, 1e-3, 0.25)),
              Step("slide", bc(slide, press), incrementation=Incrementation(0.25, 1.0, 1e-3, 0.25))]
-    pair = ContactPair("SOLE-PAD", "SOLE", "PAD_TOP", Interaction("SI", Linear(k), Coulomb(mu)))
+    pair = ContactPair("SOLE-PAD", "SOLE", "PAD_TOP", Interaction("SI", Linear(k), Coulomb(mu)),
+                       small_sliding=small_sliding)
     # 'elastic': a St Venant-Kirchhoff pad with Plastazote's initial modulus (E = 2 mu0 (1 + nu0)),
     # for a comparison CalculiX can finish (it fails on hyperfoam tet pads in contact)
     pad_mat = plastazote() if pad == "hyperfoam" else LinearElastic(2 * plastazote().mu0 * (1 + 0.02), 0.3)
@@ -96,8 +101,11 @@ def main() -> None:
     ap.add_argument("--pad", choices=["hyperfoam", "elastic"], default="hyperfoam",
                     help="pad material: the thesis hyperfoam, or an elastic pad CalculiX can solve")
     ap.add_argument("--ccx-timeout", type=float, default=1800)
+    ap.add_argument("--small-sliding", action="store_true",
+                    help="SMALL SLIDING pair (master facets found once; the slide is under a pad cell): the "
+                         "option with which CalculiX finishes the hyperfoam deck")
     a = ap.parse_args()
-    model = build(a.scale, a.press, a.slide, pad=a.pad)
+    model = build(a.scale, a.press, a.slide, pad=a.pad, small_sliding=a.small_sliding)
     n_tets = sum(len(b.elements) for b in model.solid_blocks)
     print(f"model: {n_tets} C3D4 tets, {model.n_dof} DOF, {len(model.surfaces['SOLE'].triangles)} slave facets")
     t0 = time.perf_counter()

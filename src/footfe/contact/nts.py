@@ -650,6 +650,13 @@ class NodeToSurface:
             self.anchor_tri, self.anchor_bary = tri, bary
         self.status_conv = status.copy()
 
+    def end_iteration(self):
+        """The Newton iterate is final: its status is what the next iteration's is compared with
+        (ABAQUS's rule: a state is accepted when no point changed status in the last iteration,
+        not since the increment began)."""
+        if self._last is not None:
+            self._status_check = self._last["status"].copy()
+
     def check_iteration(self):
         if self._last is None:
             return None
@@ -666,7 +673,6 @@ class NodeToSurface:
         prev = self._status_check
         pmax = float(p.max()) if len(p) else 0.0
         changed = (status != prev) & (p > 1e-2 * pmax)
-        self._status_check = status.copy()
         if changed.any():
             return f"contact pair {self.pair.name!r}: status of {int(changed.sum())} contact point(s) changed in the last iteration"
         return None

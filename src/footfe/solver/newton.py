@@ -115,7 +115,8 @@ class _System:
     A contribution (e.g. a contact pair) provides ``evaluate(u, tangent) -> (f, K, symmetric)``
     with f (n_dof,) and K a sparse (n_dof, n_dof) matrix or None, and optionally
     ``begin_increment(u)``, ``accept_increment(u)``, ``check_iteration() -> str | None`` (a reason
-    to refuse convergence, e.g. chattering contact status) and ``coupled_bodies(model)``.
+    to refuse convergence, e.g. chattering contact status), ``end_iteration()`` (called after
+    every iteration that did not converge) and ``coupled_bodies(model)``.
     """
 
     def __init__(self, asm: Assembler, contributions):
@@ -481,6 +482,7 @@ def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt,
                 rec.converged = True
                 system.hook("accept_increment", u)
                 return u, True, f_int
+        system.hook("end_iteration")
         grow = grow + 1 if r_max > prev_r else 0
         # contact status changes make single residual jumps; only a sustained rise is divergence
         if grow >= opt.divergence_checks and it >= 4:
