@@ -49,6 +49,9 @@ class SolverOptions:
     growth: float = 1.5
     cutback: float = 0.25
     line_search: bool = True
+    # ABAQUS's *STATIC default (EXTRAPOLATION=LINEAR): an increment after the first of a step starts
+    # from the last increment's change scaled to the new size instead of from the converged state
+    extrapolate: bool = True
     status_refusals: int = 3  # converged iterations a contact status change may refuse per increment
     backend: str = "auto"
     n_threads: int | None = None
@@ -281,6 +284,7 @@ class NewtonSolver:
         t, dt = 0.0, min(inc.initial, T)
         easy_streak = 0
         q_hist: list[float] = []
+        last = None  # (change of u, size) of the step's last converged increment
         while t < T * (1 - 1e-12):
             if summ.increments >= inc.max_increments:
                 summ.message = f"step {step.name!r}: maximum number of increments ({inc.max_increments}) reached at time {t:g}/{T:g}"
@@ -294,12 +298,15 @@ class NewtonSolver:
             if opt.stabilize is not None and not any(r.converged for r in self.history):
                 u_new, ok, f_new = self._stabilised_increment(part, u, f_ext, dofs_c, uc_target, q_hist, rec, flux)
             else:
-                u_new, ok, f_new = _increment(system, self.lin, part, u, f_ext, dofs_c, uc_target, q_hist, opt, rec, flux)
+                u_pred = u + (dt / last[1]) * last[0] if opt.extrapolate and last is not None else None
+                u_new, ok, f_new = _increment(system, self.lin, part, u, f_ext, dofs_c, uc_target, q_hist, opt, rec,
+                                              flux, u_pred)
             summ.iterations += rec.iterations
             self.history.append(rec)
             if self.on_increment:
                 self.on_increment(rec)
             if ok:
+                last = (u_new - u, dt)
                 u, f_int = u_new, f_new
                 t += dt
                 summ.increments += 1
@@ -410,8 +417,12 @@ def _force_scale(f_int: np.ndarray, flux_dofs: np.ndarray | None = None, asm=Non
     return max(q, float(getattr(asm, "force_scale", 0.0) or 0.0))
 
 
-def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt, rec, flux=None):
-    """One increment; returns (u, converged, f_int)."""
+def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt, rec, flux=None, u_pred=None):
+    """One increment; returns (u, converged, f_int). ``u_pred``: an extrapolated guess of the
+    solution, taken as the start instead of ``u_conv`` when its residual is smaller than the force
+    the first iteration from ``u_conv`` would correct (the imbalance of the new loads and of the
+    prescribed motion, linearised); a guess that overshoots (a stiffening foot, an extrapolation
+    into contact) or inverts elements is dropped."""
     free = part.free_dofs
     system.hook("begin_increment", u_conv)
     try:
@@ -424,6 +435,17 @@ def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt,
     rhs = R[free] - part.K_fc_dot(K, du_c)
     u = u_conv.copy()
     u[dofs_c] = uc_target
+    if u_pred is not None and len(free):
+        up = u_pred.copy()
+        up[dofs_c] = uc_target
+        try:
+            f_p, K_p = system(up, tangent=True)
+        except InvertedElementsError:
+            f_p = None
+        if f_p is not None and np.abs((f_ext - f_p)[free]).max() < np.abs(rhs).max():
+            u, f_int, K, du_c = up, f_p, K_p, np.zeros(len(dofs_c))
+            R = f_ext - f_int
+            rhs = R[free]
     prev_r = np.inf
     grow = 0
     refusals = 0
