@@ -39,8 +39,14 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
     for k in range(1, max_trials + 1):
         summ = solver.run_step(fm.step(f"tmf trial {k}", tmf, muscle_scale))
         if not summ.converged:
-            return TargetingResult(hist[-1][0], grf, False, hist[1:],
-                                   f"TMF trial {k} ({tmf:.1f} N) did not converge: {summ.message}")
+            # the solver keeps the trial's last converged increment: report the load it carries
+            # there (loads are linear in TMF), not the last converged trial's
+            unit = fm.loads(1.0, muscle_scale).vector(fm.model.n_dof)
+            reached = float(solver.f_prev @ unit / (unit @ unit))
+            grf = fm.grf(solver.reactions())
+            return TargetingResult(reached, grf, False, hist[1:],
+                                   f"TMF trial {k} ({tmf:.1f} N) did not converge: {summ.message}; the state kept is its "
+                                   f"last converged increment, TMF {reached:.1f} N (vertical GRF {grf[2]:.1f} N)")
         grf = fm.grf(solver.reactions())
         hist.append((tmf, float(grf[2])))
         if on_trial:
