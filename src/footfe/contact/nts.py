@@ -650,6 +650,15 @@ class NodeToSurface:
             self.anchor_tri, self.anchor_bary = tri, bary
         self.status_conv = status.copy()
 
+    def status_changes(self) -> int:
+        """Contact points carrying pressure (> 1 % of the peak) whose status (open / stick / slip)
+        differs from the previous iterate's."""
+        if self._last is None:
+            return 0
+        p, status = self._last["p"], self._last["status"]
+        pmax = float(p.max()) if len(p) else 0.0
+        return int(((status != self._status_check) & (p > 1e-2 * pmax)).sum())
+
     def end_iteration(self):
         """The Newton iterate is final: its status is what the next iteration's is compared with
         (ABAQUS's rule: a state is accepted when no point changed status in the last iteration,
@@ -670,11 +679,9 @@ class NodeToSurface:
                 self._n_aug += 1
                 self.lam = np.where(closed, p, 0.0)
                 return f"contact pair {self.pair.name!r}: augmented-Lagrangian update {self._n_aug} (penetration {worst:.2g} x tolerance)"
-        prev = self._status_check
-        pmax = float(p.max()) if len(p) else 0.0
-        changed = (status != prev) & (p > 1e-2 * pmax)
-        if changed.any():
-            return f"contact pair {self.pair.name!r}: status of {int(changed.sum())} contact point(s) changed in the last iteration"
+        changed = self.status_changes()
+        if changed:
+            return f"contact pair {self.pair.name!r}: status of {changed} contact point(s) changed in the last iteration"
         return None
 
     # --------------------------------------------------------------------------- constraints

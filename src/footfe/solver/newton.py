@@ -118,8 +118,9 @@ class _System:
     A contribution (e.g. a contact pair) provides ``evaluate(u, tangent) -> (f, K, symmetric)``
     with f (n_dof,) and K a sparse (n_dof, n_dof) matrix or None, and optionally
     ``begin_increment(u)``, ``accept_increment(u)``, ``check_iteration() -> str | None`` (a reason
-    to refuse convergence, e.g. chattering contact status), ``end_iteration()`` (called after
-    every iteration that did not converge) and ``coupled_bodies(model)``.
+    to refuse convergence, e.g. chattering contact status), ``status_changes() -> int`` (points whose
+    status changed in the last iteration), ``end_iteration()`` (called after every iteration that
+    did not converge) and ``coupled_bodies(model)``.
     """
 
     def __init__(self, asm: Assembler, contributions):
@@ -504,13 +505,18 @@ def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt,
                 rec.converged = True
                 system.hook("accept_increment", u)
                 return u, True, f_int
+        # an iteration in which contact points changed status is, as ABAQUS's severe-discontinuity
+        # iterations, not an equilibrium iteration: its residual neither counts towards divergence
+        # nor becomes the reference (measured on the foot near 2 kN: stick/slip changes made
+        # residuals of 0.045-0.13 N, ~10 x the tolerance, rise twice and cut the increment back)
+        changed = system.hook("status_changes")
         system.hook("end_iteration")
-        grow = grow + 1 if r_max > prev_r else 0
-        # contact status changes make single residual jumps; only a sustained rise is divergence
+        if not changed:
+            grow = grow + 1 if r_max > prev_r else 0
+            prev_r = r_max
         if grow >= opt.divergence_checks and it >= 4:
             rec.reason = f"iteration {it}: residual diverging ({r_max:.3g} N)"
             return u_conv, False, None
-        prev_r = r_max
         rhs = R[free]
     rec.reason = f"no convergence in {opt.max_iterations} iterations (residual {rec.residuals[-1]:.3g} N)"
     return u_conv, False, None
