@@ -217,3 +217,31 @@ def test_stabilised_first_increment_ends_at_the_exact_equilibrium_of_a_mechanism
     spring = float(first.split("spring forces ")[1].split(" N")[0])
     assert spring > 0.1 * F / 2                                      # measured: ~10 N at half the load
     assert all("stabilised" not in r.reason for r in recs[1:])      # the first increment only
+
+
+def test_a_crawling_step_stops_with_a_report_after_stall_increments(monkeypatch):
+    """Increments that only converge far below the first one (a crawl) stop the step after
+    ``stall_increments`` of them, at the last converged state, with a message that says so."""
+    import footfe.solver.newton as newton
+    from footfe.model.model import Incrementation
+    from footfe.verification.cases import cantilever_model
+
+    def only_tiny(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt, rec, flux=None, u_pred=None):
+        rec.iterations = 3
+        if rec.dt <= 0.004:
+            rec.converged = True
+            return u_conv, True, np.zeros_like(u_conv)
+        rec.reason = "no convergence (test)"
+        return u_conv, False, None
+
+    base = cantilever_model()
+    step = base.steps[0]
+    step = type(step)(step.name, step.boundary, step.loads, Incrementation(0.25, 1.0, 1e-5, 0.25, 1000))
+    monkeypatch.setattr(newton, "_increment", only_tiny)
+    for stall, done in ((5, False), (None, True)):
+        s = newton.NewtonSolver(base, newton.SolverOptions(stall_increments=stall, check_constraints=False))
+        summ = s.run_step(step)
+        assert summ.converged is done, summ.message
+        if not done:
+            assert summ.increments == 5 and 0 < summ.time_reached < 0.05
+            assert "stalled" in summ.message and "5 increments in a row" in summ.message

@@ -105,6 +105,9 @@ class SolverConfig(_Strict):
         "the first increment is held by a spring of this x each node's own stiffness to its start, then "
         "solved again without it (ABAQUS's STABILIZE): the unloaded skeleton is a mechanism until its "
         "joints close; null: off"))
+    stall_increments: int | None = Field(10, ge=2, description=(
+        "a TMF trial stops, reporting where, once this many increments in a row converged under a tenth "
+        "of its first increment (a crawling model would otherwise take hours); null: off"))
     threads: int | None = Field(None, ge=1)
 
 

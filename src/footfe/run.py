@@ -274,7 +274,8 @@ def solver_options(cfg: Config):
     return SolverOptions(residual_tol=c.residual_tol, displacement_tol=c.displacement_tol,
                          force_norm_tol=c.force_norm_tol, max_iterations=c.max_iterations,
                          divergence_checks=c.divergence_checks, easy_iterations=c.easy_iterations,
-                         backend=c.backend, n_threads=c.threads, stabilize=c.stabilize)
+                         backend=c.backend, n_threads=c.threads, stabilize=c.stabilize,
+                         stall_increments=c.stall_increments)
 
 
 def run(cfg: Config, out: Path | None = None, resume: bool = False, overwrite: bool = False,

@@ -52,6 +52,12 @@ class SolverOptions:
     # ABAQUS's *STATIC default (EXTRAPOLATION=LINEAR): an increment after the first of a step starts
     # from the last increment's change scaled to the new size instead of from the converged state
     extrapolate: bool = True
+    # a step that crawls (this many converged increments in a row each under stall_fraction of its
+    # first or largest allowed increment, whichever is smaller) stops with a report instead of
+    # spending its max_increments (the foot near 2 kN: 14 N increments of 10-14 iterations,
+    # ~40 s each, would take hours to its target). None: off (ABAQUS has no such rule)
+    stall_increments: int | None = None
+    stall_fraction: float = 0.1
     status_refusals: int = 3  # converged iterations a contact status change may refuse per increment
     backend: str = "auto"
     n_threads: int | None = None
@@ -286,6 +292,7 @@ class NewtonSolver:
         easy_streak = 0
         q_hist: list[float] = []
         last = None  # (change of u, size) of the step's last converged increment
+        small, small_dt = 0, opt.stall_fraction * min(inc.initial, inc.maximum)
         while t < T * (1 - 1e-12):
             if summ.increments >= inc.max_increments:
                 summ.message = f"step {step.name!r}: maximum number of increments ({inc.max_increments}) reached at time {t:g}/{T:g}"
@@ -313,6 +320,14 @@ class NewtonSolver:
                 summ.increments += 1
                 q_hist.append(_force_scale(f_int, flux, self.asm))
                 easy_streak = easy_streak + 1 if rec.iterations <= opt.easy_iterations else 0
+                small = small + 1 if dt < small_dt * (1 - 1e-9) else 0
+                if opt.stall_increments is not None and small >= opt.stall_increments and t < T * (1 - 1e-12):
+                    summ.message = (
+                        f"step {step.name!r} stalled at time {t:.4g} of {T:g}: {small} increments in a row converged "
+                        f"under {opt.stall_fraction:g} of the first increment (the last {dt:.3g}). The state returned "
+                        "is the last converged one; the model is crawling (a contact cycling or stiffening, "
+                        "crushed elements: see the residual history), so reduce the load or refine the mesh")
+                    break
                 if easy_streak >= 2:
                     dt *= opt.growth
                     easy_streak = 0
