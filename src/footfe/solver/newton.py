@@ -11,8 +11,11 @@ and are cut back by 0.25 on divergence, on inverted elements, on a singular tang
 converged state (``Solution.converged`` is False and the message says why).
 
 The first iteration of an increment linearises about the last converged state and carries the
-prescribed-displacement increment through the coupling block K_fc (as ABAQUS's extrapolation
-does), so a prescribed stretch does not invert elements next to the boundary.
+prescribed-displacement increment through the coupling block K_fc, so a prescribed stretch does
+not invert elements next to the boundary; after a step's first increment it starts instead from
+the last increment's change scaled to the new size (ABAQUS's and CalculiX's linear extrapolation)
+when that guess leaves the smaller residual. A step whose increments keep converging far below
+its first (``stall_increments``) stops with a report rather than crawl.
 """
 
 from __future__ import annotations
