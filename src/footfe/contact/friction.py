@@ -11,23 +11,23 @@ return mapping on the traction tau (MPa, acting on the slave, in the tangent pla
 
 Tangents (per unit area) with respect to g_T and p:
 
-    stick  dtau/dg_T = -k_t P                    (P = I - n n, symmetric)
-    slip   dtau/dg_T = -(mu p / |g_T|) (P - s s) (s = g_T/|g_T|, symmetric)
-           dtau/dp   = -mu s                     (couples normal and tangential: unsymmetric)
+    stick  dtau/dg_T = -k_t I
+    slip   dtau/dg_T = -(mu p / |g_T|) (I - s s)  (s = g_T/|g_T|)
+           dtau/dp   = -mu s                      (couples normal and tangential: unsymmetric)
 
-and, since g_T = P(n) (x_s - x_a) turns with the master's normal, dg_T = P d(x_s - x_a) + dP (x_s - x_a)
-with dP = -(dn n + n dn): the rotation of the tangent plane (footfe.contact.nts adds it to the
-consistent tangent; unsymmetric).
+acting on dg_T = P d(x_s - x_a) + dP (x_s - x_a), g_T = P(n) (x_s - x_a) with P = I - n n: the
+first term at a fixed master normal (symmetric), the second the tangent plane's rotation with the
+master facet, dP = -(dn n + n dn) (unsymmetric; footfe.contact.nts builds both).
 
 ``tangent="symmetric"`` drops the dtau/dp coupling and the plane's rotation so the system matrix
 stays symmetric and CHOLMOD can factorise it; the solution is the same (only the Newton rate
-changes: the residual is exact). ``tangent="consistent"`` keeps both (unsymmetric: LU), and is the
-derivative of the contact forces (tests/test_contact.py checks it against central differences). At increment end a slipping node's
-anchor moves to x_s - (mu p / k_t) s, so the next increment starts from the elastic slip.
+changes: the residual is exact). ``tangent="consistent"`` keeps both (unsymmetric: LU) and is
+the derivative of the contact forces (tests/test_contact.py checks it against central
+differences). At increment end a slipping node's anchor moves to x_s - (mu p / k_t) s, so the
+next increment starts from the elastic slip.
 
 >>> import numpy as np
->>> P = np.eye(3) - np.outer([0, 0, 1.0], [0, 0, 1.0])
->>> r = return_map(np.array([[1e-3, 0, 0], [1.0, 0, 0]]), np.array([1.0, 1.0]), 0.5, 100.0, np.stack([P, P]))
+>>> r = return_map(np.array([[1e-3, 0, 0], [1.0, 0, 0]]), np.array([1.0, 1.0]), 0.5, 100.0)
 >>> r.tau[:, 0].round(3).tolist(), r.slip.tolist()
 ([-0.1, -0.5], [False, True])
 """
@@ -64,13 +64,12 @@ class Coulomb:
 class ReturnMap:
     tau: np.ndarray  # (n, 3) traction on the slave (MPa)
     slip: np.ndarray  # (n,) bool
-    D: np.ndarray  # (n, 3, 3) dtau/dg_T composed with the projector: dtau = D d(x_s - x_a) at fixed n
+    D: np.ndarray  # (n, 3, 3) dtau/dg_T
     dtau_dp: np.ndarray  # (n, 3)
-    dtau_dg: np.ndarray  # (n, 3, 3) dtau/dg_T for g_T as a free 3-vector (D = dtau_dg P)
 
 
-def return_map(gT: np.ndarray, p: np.ndarray, mu: float, kt, P: np.ndarray) -> ReturnMap:
-    """Vectorised Coulomb return mapping; ``kt`` scalar or (n,), ``P`` (n, 3, 3) tangent projectors."""
+def return_map(gT: np.ndarray, p: np.ndarray, mu: float, kt) -> ReturnMap:
+    """Vectorised Coulomb return mapping of tangential slips ``gT`` (n, 3); ``kt`` scalar or (n,)."""
     kt = np.broadcast_to(np.asarray(kt, float), p.shape)
     trial = -kt[:, None] * gT
     nt = np.linalg.norm(trial, axis=1)
@@ -80,7 +79,7 @@ def return_map(gT: np.ndarray, p: np.ndarray, mu: float, kt, P: np.ndarray) -> R
     s = np.where(ng[:, None] > 0, gT / np.where(ng > 0, ng, 1.0)[:, None], 0.0)
     tau = np.where(slip[:, None], -limit[:, None] * s, trial)
     ratio = np.where(slip, limit / np.where(ng > 0, ng, 1.0), kt)
-    C = -ratio[:, None, None] * np.eye(3)[None]
-    C[slip] += ratio[slip, None, None] * np.einsum("ni,nj->nij", s[slip], s[slip])
+    D = -ratio[:, None, None] * np.eye(3)[None]
+    D[slip] += ratio[slip, None, None] * np.einsum("ni,nj->nij", s[slip], s[slip])
     dtau_dp = np.where(slip[:, None], -mu * s, 0.0)
-    return ReturnMap(tau, slip, C @ P, dtau_dp, C)
+    return ReturnMap(tau, slip, D, dtau_dp)

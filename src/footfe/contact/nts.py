@@ -230,12 +230,14 @@ def _normal_derivative(v: np.ndarray, n: np.ndarray) -> np.ndarray:
     return np.einsum("mik,mjkl->mjil", proj, dc)
 
 
-def _scatter(nodes: np.ndarray, Ke: np.ndarray, n_dof: int) -> sp.csr_matrix:
-    """Sum element matrices Ke (m, 3k, 3k) over node lists (m, k) into a CSR (n_dof, n_dof)."""
+def _scatter(nodes: np.ndarray, Ke: np.ndarray, n_dof: int, col_nodes: np.ndarray | None = None) -> sp.csr_matrix:
+    """Sum element matrices Ke (m, 3k, 3l) over node lists (m, k) (rows) and ``col_nodes`` (m, l)
+    (columns; default the same nodes) into a CSR (n_dof, n_dof)."""
     m, k = nodes.shape
-    dofs = (3 * nodes[:, :, None] + np.arange(3)).reshape(m, 3 * k)
-    rows = np.repeat(dofs, 3 * k, axis=1).ravel()
-    cols = np.tile(dofs, (1, 3 * k)).ravel()
+    rdofs = (3 * nodes[:, :, None] + np.arange(3)).reshape(m, 3 * k)
+    cdofs = rdofs if col_nodes is None else (3 * col_nodes[:, :, None] + np.arange(3)).reshape(m, -1)
+    rows = np.repeat(rdofs, cdofs.shape[1], axis=1).ravel()
+    cols = np.tile(cdofs, (1, rdofs.shape[1])).ravel()
     return sp.csr_matrix((Ke.ravel(), (rows, cols)), shape=(n_dof, n_dof))
 
 
@@ -531,7 +533,7 @@ class NodeToSurface:
             nc = n[ci]
             P = np.eye(3)[None] - np.einsum("ni,nj->nij", nc, nc)
             gT = np.einsum("nij,nj->ni", P, xs[ci] - xa)
-            rm = return_map(gT, p[ci], self.friction.mu, self.kt[ci], P)
+            rm = return_map(gT, p[ci], self.friction.mu, self.kt[ci])
             tau[ci] = rm.tau
             status[ci] = np.where(rm.slip, SLIP, STICK)
             if self.plane is None:
@@ -544,7 +546,7 @@ class NodeToSurface:
             f += _forces(el_t, -(Wc[:, None, None] * wT[:, :, None] * rm.tau[:, None, :]), self.n_dof)
             if tangent:
                 m, k = el_t.shape
-                KT = -Wc[:, None, None, None, None] * np.einsum("ma,mb,mij->maibj", wT, wT, rm.D)
+                KT = -Wc[:, None, None, None, None] * np.einsum("ma,mb,mij->maibj", wT, wT, rm.D @ P)
                 mats.append(_scatter(el_t, KT.reshape(m, 3 * k, 3 * k), self.n_dof))
                 if self.friction.tangent == "consistent" and rm.slip.any():
                     s_ = np.flatnonzero(rm.slip)
@@ -552,11 +554,7 @@ class NodeToSurface:
                     Rw = (wT[s_, :, None] * rm.dtau_dp[s_][:, None, :]).reshape(len(s_), -1)
                     Gc = Gn[s_].reshape(len(s_), -1)
                     Kc = -(Wc[s_] * dp[ci][s_])[:, None, None] * np.einsum("mi,mj->mij", Rw, Gc)
-                    dt = (3 * el_t[s_][:, :, None] + np.arange(3)).reshape(len(s_), -1)
-                    dn = (3 * el_n[s_][:, :, None] + np.arange(3)).reshape(len(s_), -1)
-                    rows = np.repeat(dt, dn.shape[1], axis=1).ravel()
-                    cols = np.tile(dn, (1, dt.shape[1])).ravel()
-                    mats.append(sp.csr_matrix((Kc.ravel(), (rows, cols)), shape=(self.n_dof, self.n_dof)))
+                    mats.append(_scatter(el_t[s_], Kc, self.n_dof, el_n[s_]))
                     sym = False
                 if self.friction.tangent == "consistent" and self.plane is None:
                     # the tangent plane turns with the current facet: dg_T = dP (x_s - x_a) = Q dn,
@@ -565,13 +563,9 @@ class NodeToSurface:
                     Bn = _normal_derivative(x[fn], nc)  # (m, 3 facet nodes, 3, 3)
                     d = xs[ci] - xa
                     Q = -((d * nc).sum(1)[:, None, None] * np.eye(3) + np.einsum("mi,mj->mij", nc, d))
-                    CQB = np.einsum("mik,mkl,mjlq->mijq", rm.dtau_dg, Q, Bn)  # (m, 3, facet node, 3)
-                    Kr = -Wc[:, None, None, None, None] * np.einsum("ma,mijq->maijq", wT, CQB)
-                    dt = (3 * el_t[:, :, None] + np.arange(3)).reshape(m, -1)
-                    dn = (3 * fn[:, :, None] + np.arange(3)).reshape(m, -1)
-                    rows = np.repeat(dt, dn.shape[1], axis=1).ravel()
-                    cols = np.tile(dn, (1, dt.shape[1])).ravel()
-                    mats.append(sp.csr_matrix((Kr.reshape(m, -1).ravel(), (rows, cols)), shape=(self.n_dof, self.n_dof)))
+                    DQB = np.einsum("mik,mkl,mjlq->mijq", rm.D, Q, Bn)  # (m, 3, facet node, 3)
+                    Kr = -Wc[:, None, None, None, None] * np.einsum("ma,mijq->maijq", wT, DQB)
+                    mats.append(_scatter(el_t, Kr.reshape(m, 3 * k, 9), self.n_dof, fn))
                     sym = False
         if tangent:
             K = sum(mats[1:], mats[0]) if mats else sp.csr_matrix((self.n_dof, self.n_dof))
