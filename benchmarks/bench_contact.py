@@ -9,8 +9,8 @@ stick slope = footfe's automatic one (written to the deck). With finite sliding 
 the hyperfoam pad (the block's corner node's correction cycles between two master facets while the
 residual is 1e-5 N, and its cutbacks only shrink the increment it compares against); with
 ``--small-sliding`` (master facets found once, valid while the slide stays under a pad cell) it
-finishes. Prints wall time, increments and
-Newton iterations of both, and the total normal / tangential contact forces.
+finishes. Prints wall time, increments and Newton iterations of both, and the total normal /
+tangential contact forces.
 """
 
 from __future__ import annotations
@@ -62,7 +62,7 @@ def build(scale: float = 1.0, press: float = 1.5, slide: float = 0.5, mu: float 
     pair = ContactPair("SOLE-PAD", "SOLE", "PAD_TOP", Interaction("SI", Linear(k), Coulomb(mu)),
                        small_sliding=small_sliding)
     # 'elastic': a St Venant-Kirchhoff pad with Plastazote's initial modulus (E = 2 mu0 (1 + nu0)),
-    # for a comparison CalculiX can finish (it fails on hyperfoam tet pads in contact)
+    # for a comparison CalculiX can finish with finite sliding (on the hyperfoam pad it needs small sliding)
     pad_mat = plastazote() if pad == "hyperfoam" else LinearElastic(2 * plastazote().mu0 * (1 + 0.02), 0.3)
     return Model(nodes, two_blocks(("PAD", pt, pad_mat), ("TISSUE", bt, plantar_tissue())), steps=steps,
                  surfaces={"SOLE": Surface("SOLE", sl), "PAD_TOP": Surface("PAD_TOP", ms)}, contact_pairs=[pair],
