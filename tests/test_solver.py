@@ -245,3 +245,21 @@ def test_a_crawling_step_stops_with_a_report_after_stall_increments(monkeypatch)
         if not done:
             assert summ.increments == 5 and 0 < summ.time_reached < 0.05
             assert "stalled" in summ.message and "5 increments in a row" in summ.message
+
+
+def test_extrapolated_start_cuts_iterations_and_keeps_the_solution():
+    """A block pushed along a frictional plane by prescribed motion: starting each increment from
+    the last one's change (ABAQUS's extrapolation) reaches the same state in far fewer iterations
+    (measured 26 instead of 109)."""
+    from footfe.contact import verification as cv
+
+    its, rf = {}, {}
+    for ex in (False, True):
+        recs = []
+        sol = solve(cv.friction_block_model(0.0, push="displacement"), SolverOptions(extrapolate=ex), on_increment=recs.append)
+        assert sol.converged
+        its[ex], rf[ex] = sum(r.iterations for r in recs), sol.reactions
+    assert its[True] < 0.5 * its[False], its
+    # the same equilibrium: total push force exact, nodal reactions within the residual tolerance
+    assert np.allclose(rf[True].sum(axis=0), rf[False].sum(axis=0), rtol=1e-6, atol=1e-9)
+    assert np.abs(rf[True] - rf[False]).max() <= 5e-3 * np.abs(rf[False]).max()  # measured 9e-4
