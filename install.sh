@@ -11,5 +11,5 @@ if command -v apt-get >/dev/null; then
 fi
 python3 -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip
-.venv/bin/python -m pip install -q -e ".[cholmod,test]"
+.venv/bin/python -m pip install -q -e ".[cholmod,pardiso,test]"
 echo "footfe installed in $(pwd)/.venv"

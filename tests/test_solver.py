@@ -143,11 +143,46 @@ def test_unsymmetric_tangent_solved_by_gmres_on_the_cholmod_factor_of_its_symmet
     rows, cols = rng.integers(0, n, 12), rng.integers(0, n, 12)
     K = (Ks + sp.coo_matrix((rng.normal(size=12), (rows, cols)), shape=(n, n))).tocsc()
     b = rng.normal(size=n)
-    ls = linalg.LinearSolver()
+    ls = linalg.LinearSolver("cholmod")
     x = ls.solve(K, b, symmetric=False)
     assert ls.last_backend == "cholmod+gmres"
     assert np.linalg.norm(K @ x - b) <= 1e-8 * np.linalg.norm(b)
     assert np.allclose(x, sp.linalg.spsolve(K, b), rtol=1e-7, atol=1e-9)
+
+
+def test_pardiso_cholesky_lu_and_their_failures():
+    """PARDISO: Cholesky of an SPD matrix, LU when a 'symmetric' matrix is indefinite or the
+    matrix is unsymmetric, each equal to SuperLU's answer; the analysis is reused while the
+    pattern holds; a singular matrix and an empty row are errors, not garbage or a crash."""
+    import scipy.sparse as sp
+
+    from footfe.errors import LinearSolverError
+    from footfe.solver import linalg
+
+    if "pardiso" not in linalg.available_backends():
+        pytest.skip("pypardiso / MKL not installed")
+    rng = np.random.default_rng(0)
+    n = 2000
+    A = sp.random(n, n, density=0.003, random_state=2)
+    spd = (A @ A.T + 5.0 * sp.eye(n)).tocsc()
+    indefinite = (spd - 6.0 * sp.eye(n)).tocsc()
+    unsym = (spd + sp.random(n, n, density=0.001, random_state=3)).tocsc()
+    b = rng.normal(size=n)
+    ls = linalg.LinearSolver("pardiso")
+    for K, sym, used in ((spd, True, "pardiso"), (spd * 2.0, True, "pardiso"), (indefinite, True, "pardiso-lu"),
+                         (unsym, False, "pardiso-lu")):
+        x = ls.solve(K, b, symmetric=sym)
+        assert ls.last_backend == used
+        assert np.allclose(x, sp.linalg.spsolve(K, b), rtol=1e-8, atol=1e-10)
+    assert ls._pardiso[2].key is not None and len(ls._pardiso) == 2  # one analysis per matrix type
+    singular = spd.copy()  # DOF 7 without stiffness, its entries kept as stored zeros
+    cols = np.repeat(np.arange(n), np.diff(singular.indptr))
+    singular.data[(singular.indices == 7) | (cols == 7)] = 0.0
+    with pytest.raises(LinearSolverError, match="singular"):
+        ls.solve(singular, b)
+    singular.eliminate_zeros()
+    with pytest.raises(LinearSolverError, match="empty row"):
+        ls.solve(singular, b)
 
 
 class _LaggedSpring:

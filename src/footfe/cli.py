@@ -49,7 +49,7 @@ def verify(
 def solve(
     deck: Path = typer.Argument(..., help="ABAQUS/CalculiX input deck (.inp) of the supported subset"),
     out: Path = typer.Option(None, "-o", "--out", help="results folder (default: DECK name without .inp)"),
-    backend: str = typer.Option("auto", help="linear solver: auto, cholmod or superlu"),
+    backend: str = typer.Option("auto", help="linear solver: auto, pardiso, cholmod or superlu"),
     overwrite: bool = typer.Option(False, help="replace an existing results folder"),
 ) -> None:
     """Solve DECK.inp and write results.vtu, nodal.csv, elements.csv and summary.json into DIR

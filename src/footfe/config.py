@@ -90,7 +90,7 @@ class LoadingConfig(_Strict):
 
 
 class SolverConfig(_Strict):
-    backend: Literal["auto", "cholmod", "superlu"] = "auto"
+    backend: Literal["auto", "pardiso", "cholmod", "superlu"] = "auto"
     residual_tol: float = Field(5e-3, gt=0)
     displacement_tol: float = Field(1e-2, gt=0)
     force_norm_tol: float | None = Field(5e-3, gt=0, lt=0.1, description=(

@@ -1,9 +1,16 @@
 """Sparse linear solvers behind one call.
 
-``LinearSolver(backend="auto")`` factorises symmetric positive-definite tangents with CHOLMOD
-(SuiteSparse, via scikit-sparse; its symbolic analysis is computed once per sparsity pattern and
-reused every Newton iteration) and falls back to a general sparse LU (SciPy's SuperLU) when the
-matrix is not positive definite (e.g. past a buckling point) or CHOLMOD is not installed.
+``LinearSolver(backend="auto")`` uses, of what is installed:
+
+- PARDISO (Intel MKL, via pypardiso; FEBio's default solver): Cholesky of symmetric
+  positive-definite tangents and, when a tangent is indefinite or unsymmetric (consistent
+  friction), LU with pivoting, each with its symbolic analysis computed once per sparsity pattern
+  and reused every Newton iteration. On the 26k-DOF contact tangent of benchmarks/bench_contact.py
+  its Cholesky is about 2x CHOLMOD's and its LU costs about 1.5x its Cholesky.
+- CHOLMOD (SuiteSparse, via scikit-sparse) for symmetric positive-definite tangents, and GMRES
+  preconditioned with it for unsymmetric ones;
+- SciPy's SuperLU otherwise.
+
 Measured choices are in benchmarks/bench_linear.py and the README.
 
 Example
@@ -29,15 +36,69 @@ try:  # CHOLMOD needs Debian's libsuitesparse-dev at build time (see .ci/run)
 except ImportError:  # pragma: no cover - exercised on machines without SuiteSparse
     _cholmod = None
 
-BACKENDS = ("auto", "cholmod", "superlu")
+try:  # MKL's wheels exist for x86-64 only (pyproject.toml)
+    from pypardiso import PyPardisoSolver as _PyPardisoSolver
+    from pypardiso.pardiso_wrapper import PyPardisoError as _PyPardisoError
+except (ImportError, OSError):  # pragma: no cover - exercised on machines without MKL
+    _PyPardisoSolver = None
+
+BACKENDS = ("auto", "pardiso", "cholmod", "superlu")
+_INSTALLED = {"pardiso": _PyPardisoSolver is not None, "cholmod": _cholmod is not None, "superlu": True}
 
 
 def available_backends() -> list[str]:
-    return [b for b in BACKENDS[1:] if b != "cholmod" or _cholmod is not None]
+    return [b for b in BACKENDS[1:] if _INSTALLED[b]]
+
+
+def _pattern_key(K: sp.spmatrix) -> tuple:
+    return (K.shape, K.nnz, hash(K.indptr.tobytes()), hash(K.indices[:: max(1, K.nnz // 4096)].tobytes()))
+
+
+class _Pardiso:
+    """One PARDISO matrix type (2: real symmetric positive definite, 11: real unsymmetric) with
+    its analysis kept for the sparsity pattern it was made for. PARDISO reads CSR with sorted
+    column indices, for type 2 the upper triangle only (diagonal included)."""
+
+    def __init__(self, mtype: int) -> None:
+        self.mtype = mtype
+        self.solver = _PyPardisoSolver(mtype=mtype)
+        self.key: tuple | None = None
+
+    def __call__(self, K: sp.csr_matrix, b: np.ndarray) -> np.ndarray:
+        A = sp.triu(K, format="csr") if self.mtype == 2 else K
+        if not A.has_sorted_indices:
+            A.sort_indices()
+        if not np.diff(A.indptr).all():  # PARDISO crashes (SIGSEGV) on an empty row
+            raise LinearSolverError(
+                "the tangent stiffness has an empty row: some degree of freedom has no stiffness at all "
+                "(a node in no element, or held by nothing but boundary conditions on other DOFs)"
+            )
+        key = _pattern_key(A)
+        if key != self.key:
+            self.release()
+            self.solver.set_phase(11)  # ordering and symbolic factorisation
+            self.solver._call_pardiso(A, b)
+            self.key = key
+        self.solver.set_phase(22)
+        self.solver._call_pardiso(A, b)
+        self.solver.set_phase(33)
+        return self.solver._call_pardiso(A, b)
+
+    def release(self) -> None:
+        if self.key is not None:
+            self.solver.set_phase(-1)  # frees MKL's memory for this matrix
+            self.solver._call_pardiso(sp.identity(1, format="csr"), np.zeros(1))
+            self.key = None
+
+    def __del__(self) -> None:
+        try:
+            self.release()
+        except Exception:  # pragma: no cover - interpreter shutdown
+            pass
 
 
 class LinearSolver:
-    """Solves K x = b for sparse K (n, n). ``backend``: 'auto', 'cholmod' or 'superlu'.
+    """Solves K x = b for sparse K (n, n). ``backend``: 'auto', 'pardiso', 'cholmod' or 'superlu'.
 
     ``last_backend`` says which factorisation the last solve used.
     """
@@ -45,6 +106,11 @@ class LinearSolver:
     def __init__(self, backend: str = "auto") -> None:
         if backend not in BACKENDS:
             raise LinearSolverError(f"unknown linear solver backend {backend!r}; choose one of {BACKENDS}")
+        if backend == "pardiso" and _PyPardisoSolver is None:
+            raise LinearSolverError(
+                "backend 'pardiso' needs pypardiso and Intel MKL (x86-64): pip install 'pypardiso>=0.4.6,<0.5' "
+                "(or use backend='cholmod' or 'superlu')"
+            )
         if backend == "cholmod" and _cholmod is None:
             raise LinearSolverError(
                 "backend 'cholmod' needs scikit-sparse: apt-get install libsuitesparse-dev libopenblas0-pthread "
@@ -53,17 +119,20 @@ class LinearSolver:
         self.backend = backend
         self._symbolic = None
         self._pattern_key: tuple | None = None
+        self._pardiso: dict[int, _Pardiso] = {}
         self.last_backend = ""
 
     def solve(self, K: sp.spmatrix, b: np.ndarray, symmetric: bool = True) -> np.ndarray:
         K = sp.csc_matrix(K)
         if K.shape[0] == 0:
             return np.zeros_like(b)
-        if not symmetric and self.backend == "auto" and _cholmod is not None:
+        if self.backend == "pardiso" or (self.backend == "auto" and _PyPardisoSolver is not None):
+            return self._pardiso_solve(K, b, symmetric)
+        if not symmetric and self.backend in ("auto", "cholmod") and _cholmod is not None:
             x = self._preconditioned_gmres(K, b)
             if x is not None:
                 return x
-        use_cholmod = self.backend == "cholmod" or (self.backend == "auto" and _cholmod is not None and symmetric)
+        use_cholmod = symmetric and (self.backend == "cholmod" or (self.backend == "auto" and _cholmod is not None))
         if use_cholmod:
             try:
                 x = self._cholmod(K, b)
@@ -77,8 +146,26 @@ class LinearSolver:
                     ) from None
         return self._lu(K, b)
 
+    def _pardiso_solve(self, K: sp.csc_matrix, b: np.ndarray, symmetric: bool) -> np.ndarray:
+        """Cholesky for a symmetric tangent; LU with pivoting when it is unsymmetric or turns out
+        not to be positive definite (PARDISO's error -4 at a zero or negative pivot)."""
+        Kr = K.T.tocsr() if symmetric else K.tocsr()  # a symmetric K's CSC arrays read as CSR are K
+        for mtype in ((2, 11) if symmetric else (11,)):
+            solver = self._pardiso.get(mtype) or self._pardiso.setdefault(mtype, _Pardiso(mtype))
+            try:
+                x = solver(Kr, b)
+            except _PyPardisoError as exc:
+                if mtype == 2 and exc.value == -4:
+                    continue
+                raise LinearSolverError(f"PARDISO failed with error {exc.value} (MKL's PARDISO error codes: -2 out of "
+                                        "memory, -4 zero pivot)") from None
+            self.last_backend = "pardiso" if mtype == 2 else "pardiso-lu"
+            _check_solution(K, x, b, "PARDISO")
+            return x
+        raise AssertionError("unreachable")  # pragma: no cover
+
     def _cholmod(self, K: sp.csc_matrix, b: np.ndarray) -> np.ndarray:
-        key = (K.shape, K.nnz, hash(K.indptr.tobytes()), hash(K.indices[:: max(1, K.nnz // 4096)].tobytes()))
+        key = _pattern_key(K)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # CHOLMOD warns about the matrix format conversions
             if self._symbolic is None or key != self._pattern_key:
@@ -87,13 +174,7 @@ class LinearSolver:
             factor = self._symbolic.cholesky(K)
         self._factor = factor
         x = factor(b)
-        # a numerically singular tangent can factorise and return huge, meaningless values: check
-        bnorm = np.linalg.norm(b)
-        if not np.all(np.isfinite(x)) or (bnorm > 0 and np.linalg.norm(K @ x - b) > 1e-6 * bnorm):
-            raise LinearSolverError(
-                "the tangent stiffness is (numerically) singular: the CHOLMOD solution does not satisfy the system; "
-                "some part of the model can move freely (missing boundary condition, slack trusses, open contact)"
-            )
+        _check_solution(K, x, b, "CHOLMOD")
         return x
 
     def _preconditioned_gmres(self, K: sp.csc_matrix, b: np.ndarray, rtol: float = 1e-10) -> np.ndarray | None:
@@ -128,3 +209,14 @@ class LinearSolver:
             raise LinearSolverError("LU solve returned non-finite values: the tangent is singular")
         self.last_backend = "superlu"
         return x
+
+
+def _check_solution(K: sp.spmatrix, x: np.ndarray, b: np.ndarray, who: str) -> None:
+    """A numerically singular tangent can factorise (perturbed pivots) and return huge,
+    meaningless values: the solution must satisfy the system."""
+    bnorm = np.linalg.norm(b)
+    if not np.all(np.isfinite(x)) or (bnorm > 0 and np.linalg.norm(K @ x - b) > 1e-6 * bnorm):
+        raise LinearSolverError(
+            f"the tangent stiffness is (numerically) singular: the {who} solution does not satisfy the system; "
+            "some part of the model can move freely (missing boundary condition, slack trusses, open contact)"
+        )
