@@ -110,6 +110,7 @@ class Assembler:
             dofs = (3 * b.elements[:, :, None] + np.arange(3)).reshape(-1, 6)
             self.trusses.append((b.name, TrussData(b.elements, dofs, L0, b.area, b.material)))
         self._build_pattern()
+        self._last = None  # (u, K or None, energy or None, force_scale, f) of the last evaluation
 
     # ------------------------------------------------------------------ pattern
     def _build_pattern(self) -> None:
@@ -222,6 +223,18 @@ class Assembler:
         (N mm; else None) at displacement u. Raises InvertedElementsError when any tet has det F <= 0.
         """
         want_energy = energy
+        # Newton evaluates each converged state twice (its last iteration, then the next increment's
+        # start) and the solids carry no history: the last evaluation is kept and served again
+        last = self._last
+        if last is not None and (last[1] is not None or not tangent) and (last[2] is not None or not want_energy) \
+                and np.array_equal(last[0], u):
+            self.force_scale = last[3]
+            return last[4].copy(), (last[1] if tangent else None), last[2]
+        f, K, W = self._assemble(u, tangent, want_energy)
+        self._last = (u.copy(), K, W, self.force_scale, f)
+        return f, K, W
+
+    def _assemble(self, u: np.ndarray, tangent: bool, want_energy: bool):
         u3 = u.reshape(-1, 3)
         f = np.zeros(self.n_dof)
         abs_sum, abs_n = 0.0, 0
