@@ -63,11 +63,25 @@ class _Pardiso:
         self.mtype = mtype
         self.solver = _PyPardisoSolver(mtype=mtype)
         self.key: tuple | None = None
+        self._upper: tuple | None = None  # (pattern key of K, kept entries, indices, indptr)
+
+    def upper(self, K: sp.csr_matrix) -> sp.csr_matrix:
+        """Upper triangle of K, its selection computed once per pattern (scipy's triu costs 20 ms
+        per call on a 1M-entry tangent)."""
+        key = _pattern_key(K)
+        if self._upper is None or self._upper[0] != key:
+            rows = np.repeat(np.arange(K.shape[0]), np.diff(K.indptr))
+            keep = np.flatnonzero(K.indices >= rows)
+            indptr = np.zeros(K.shape[0] + 1, K.indptr.dtype)
+            np.cumsum(np.bincount(rows[keep], minlength=K.shape[0]), out=indptr[1:])
+            self._upper = (key, keep, K.indices[keep], indptr)
+        _, keep, indices, indptr = self._upper
+        return sp.csr_matrix((K.data[keep], indices, indptr), shape=K.shape)
 
     def __call__(self, K: sp.csr_matrix, b: np.ndarray) -> np.ndarray:
-        A = sp.triu(K, format="csr") if self.mtype == 2 else K
-        if not A.has_sorted_indices:
-            A.sort_indices()
+        if not K.has_sorted_indices:
+            K = K.sorted_indices()
+        A = self.upper(K) if self.mtype == 2 else K
         if not np.diff(A.indptr).all():  # PARDISO crashes (SIGSEGV) on an empty row
             raise LinearSolverError(
                 "the tangent stiffness has an empty row: some degree of freedom has no stiffness at all "
