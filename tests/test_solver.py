@@ -208,6 +208,34 @@ def _slow_cube(opts):
     return sol, recs
 
 
+class _LaggedNodeSpring(_LaggedSpring):
+    """A lagged spring at one node only: everywhere else Newton converges quadratically."""
+
+    def __init__(self, c, node, n_dof):
+        super().__init__(c)
+        self.mask = np.zeros(n_dof)
+        self.mask[3 * node: 3 * node + 3] = 1.0
+
+    def evaluate(self, u, tangent):
+        return self.c * self.mask * u, None, True
+
+
+def test_a_failed_increment_says_where_its_largest_residual_sat():
+    nodes, tets, mat = _cube(cells=2)
+    z0, z1 = faces(nodes, 2, 0.0), faces(nodes, 2, 1.0)
+    st = Step("s", Boundary.fixed(np.repeat(z0, 3), np.tile([0, 1, 2], len(z0))),
+              NodalLoads(3 * z1 + 2, np.full(len(z1), -0.5)), Incrementation(1.0, 1.0, 0.5, 1.0))
+    model = Model(nodes, [SolidBlock("c", tets, mat)], steps=[st])
+    node = int(z1[len(z1) // 2])
+    strict = SolverOptions(residual_tol=1e-12, residual_tol_slow=1e-12, displacement_tol=1e-12, max_iterations=8)
+    recs = []
+    sol = solve(model, strict, contributions=[_LaggedNodeSpring(1e3, node, model.n_dof)], on_increment=recs.append)
+    assert not sol.converged
+    x = nodes[node]
+    assert f"largest residual at node {node} ({x[0]:.1f}, {x[1]:.1f}, {x[2]:.1f}) mm [c]" in recs[0].reason
+    assert recs[0].residual_nodes.count(node) >= 6 and len(recs[0].residual_nodes) == 8
+
+
 def test_force_norm_criterion_accepts_a_slow_increment_only_once_settled_and_within_its_tolerance():
     strict = SolverOptions(residual_tol=1e-10, residual_tol_slow=1e-10, displacement_tol=1e-10, max_iterations=14)
     sol, recs = _slow_cube(strict)

@@ -93,6 +93,7 @@ class IncrementRecord:
     residuals: list[float] = field(default_factory=list)  # max |R_free| per iteration
     corrections: list[float] = field(default_factory=list)
     reason: str = ""
+    residual_nodes: list[int] = field(default_factory=list)  # node of the largest residual per iteration
 
 
 @dataclass
@@ -493,6 +494,7 @@ def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt,
         q = np.mean([*q_hist, _force_scale(f_int, flux, system.asm)])
         rec.residuals.append(r_max)
         rec.corrections.append(c_max)
+        rec.residual_nodes.append(int(free[np.argmax(np.abs(R[free]))]) // 3 if len(free) else -1)
         if not np.isfinite(r_max):
             rec.reason = f"iteration {it}: non-finite residual"
             return u_conv, False, None
@@ -533,11 +535,33 @@ def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt,
             grow = grow + 1 if r_max > prev_r else 0
             prev_r = r_max
         if grow >= opt.divergence_checks and it >= 4:
-            rec.reason = f"iteration {it}: residual diverging ({r_max:.3g} N)"
+            rec.reason = f"iteration {it}: residual diverging ({r_max:.3g} N); {_where_residual(system, rec)}"
             return u_conv, False, None
         rhs = R[free]
-    rec.reason = f"no convergence in {opt.max_iterations} iterations (residual {rec.residuals[-1]:.3g} N)"
+    rec.reason = (f"no convergence in {opt.max_iterations} iterations (residual {rec.residuals[-1]:.3g} N); "
+                  f"{_where_residual(system, rec)}")
     return u_conv, False, None
+
+
+def _where_residual(system, rec: IncrementRecord) -> str:
+    """Where an increment's largest residual sat, as ABAQUS's message file and CalculiX's log say
+    it: the node seen most often, its reference position, the blocks and contact pairs it belongs
+    to. One node holding it iteration after iteration (a contact point cycling between facets, a
+    crushed element) is the usual reason Newton stops converging."""
+    nodes = np.asarray(rec.residual_nodes)
+    nodes = nodes[nodes >= 0]
+    if not len(nodes):
+        return "no free DOF"
+    values, counts = np.unique(nodes, return_counts=True)
+    node = int(values[np.argmax(counts)])
+    model = system.asm.model
+    x = model.nodes[node]
+    parts = [b.name for b in model.solid_blocks if np.any(b.elements == node)]
+    parts += [b.name for b in model.truss_blocks if np.any(b.elements == node)]
+    pairs = [c.pair.name for c in system.contributions if hasattr(c, "pair") and np.any(getattr(c, "slave", ()) == node)]
+    owner = ", ".join(parts) + (f"; slave of contact pair(s) {', '.join(pairs)}" if pairs else "")
+    return (f"largest residual at node {node} ({x[0]:.1f}, {x[1]:.1f}, {x[2]:.1f}) mm [{owner or 'no element'}] "
+            f"in {int(counts.max())} of {len(nodes)} iterations")
 
 
 def _line_search(system, u, delta, free, f_ext, opt, R0_free):
