@@ -46,7 +46,7 @@ def main() -> None:
     def report(r):
         res = " ".join(f"{x:.2g}" for x in r.residuals)
         print(f"{time.perf_counter() - t0:6.0f} s  load {r.time:.3f} (dt {r.dt:.3g})  {r.iterations:2d} it  "
-              f"{'ok ' if r.converged else 'cut'}  |R|max: {res}  {r.reason[:100]}", flush=True)
+              f"{'ok ' if r.converged else 'cut'}  |R|max: {res}  {r.reason}", flush=True)
 
     solver = NewtonSolver(fm.model, solver_options(cfg), contributions=fm.contributions(), on_increment=report)
     # the load in --levels steps, each ramped from the last: GRF / TMF along the way shows whether

@@ -334,7 +334,7 @@ def run(cfg: Config, out: Path | None = None, resume: bool = False, overwrite: b
             r = f"{rec.residuals[-1]:.2e}" if rec.residuals else "-"
             log(f"  [{name}] {rec.step}: inc {rec.increment} load {rec.time:.3f} (dt {rec.dt:.3g}) "
                 f"iter {rec.iterations} |R|max {r} N" + (f"  ({rec.reason[:120]})" if rec.converged and rec.reason else "")
-                + ("" if rec.converged else f"  cutback: {rec.reason[:120]}"))
+                + ("" if rec.converged else f"  cutback: {rec.reason}"))
 
         solver = NewtonSolver(fm.model, opts, contributions=fm.contributions(), u0=u0, on_increment=progress)
         if u0 is not None:
