@@ -6,6 +6,7 @@ import pytest
 from footfe.anatomy import atlas
 from footfe.anatomy.landmarks import find_landmarks, metatarsal_angle
 from footfe.config import Config
+from footfe.errors import ModelError
 from footfe.geometry import labels as L
 from footfe.geometry.phantom import cached_phantom
 from footfe.model.checks import check_constraints
@@ -24,7 +25,7 @@ def posed():
     ph = cached_phantom(phantom_params(cfg))
     foot = mesh_volume(ph.labels, ph.affine, "coarse")
     x0 = foot.nodes.copy()
-    info = pose_foot(foot, cfg.loading.metatarsal2_angle)
+    info = pose_foot(foot, cfg.loading.metatarsal2_angle, cfg.loading.mtp_extension)
     return ph, foot, x0, info
 
 
@@ -53,14 +54,37 @@ def test_pose_reaches_the_metatarsal_angle_without_tearing_elements(posed):
     assert metatarsal_angle(foot, 2) == pytest.approx(25.0, abs=0.05)
     assert info["rotation_deg"] > 1.0 and info["min_volume_ratio"] > 0.05
     assert (tet_volumes(foot.nodes, foot.tets) > 0).all()
-    # the toes only translate (MTP joints extend), the calcaneus rises
+    # by default the toes only translate (the MTP joints extend by the heel raise), the calcaneus rises
     from footfe.geometry import labels as L
 
     toe = np.unique(foot.tets[foot.tet_label == L.LABELS["proximal_phalanx2"]])
     d = foot.nodes[toe] - x0[toe]
     assert np.abs(d - d.mean(0)).max() < 1e-9
+    assert info["toe_rotation_deg"] == 0.0 and info["mtp2_extension_deg"] > info["mtp2_extension_before_deg"] + 2.0
     calc = np.unique(foot.tets[foot.tet_label == L.LABELS["calcaneus"]])
     assert (foot.nodes[calc, 2] - x0[calc, 2]).mean() > 2.0
+
+
+def test_pose_turns_the_toes_rigidly_to_a_configured_mtp_extension(posed):
+    import copy
+
+    from footfe.geometry import labels as L
+    from footfe.model.build import mtp_extension, pose_foot
+
+    _, foot, x0, info = posed
+    fresh = copy.copy(foot)
+    fresh.nodes = x0.copy()
+    want = info["mtp2_extension_deg"] + 0.5  # beyond ~1.7 deg more the coarse mesh's MTP1 dorsum inverts
+    got = pose_foot(fresh, 25.0, want)
+    bones = {n: np.unique(foot.tets[foot.tet_label == L.LABELS[n]]) for n in ("metatarsal2", "proximal_phalanx2", "distal_phalanx1")}
+    assert mtp_extension(fresh.nodes, bones, find_landmarks(fresh).frame.anterior) == pytest.approx(want, abs=0.05)
+    assert got["mtp2_extension_deg"] == pytest.approx(want, abs=0.05) and got["toe_rotation_deg"] == pytest.approx(0.5, abs=0.1)
+    assert metatarsal_angle(fresh, 2) == pytest.approx(25.0, abs=0.05)
+    for toe in (bones["proximal_phalanx2"], bones["distal_phalanx1"]):
+        dist = lambda x: np.linalg.norm(x[toe[:, None]] - x[toe[None, :40]], axis=2)  # noqa: E731
+        assert np.abs(dist(fresh.nodes) - dist(x0)).max() < 1e-6  # rigid
+    with pytest.raises(ModelError, match="inverts"):
+        pose_foot(copy.copy(fresh), 25.0, want + 3.0)
 
 
 def test_anatomy_placed_and_loads_shared_by_pcsa(foot_model, posed):

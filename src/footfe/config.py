@@ -77,7 +77,11 @@ class LoadingConfig(_Strict):
     initial_tmf: float | None = Field(None, gt=0, description="first total-muscle-force trial, N (default: half the thesis TMF)")
     max_trials: int = Field(8, ge=1, description="TMF trials before the targeting gives up")
     metatarsal2_angle: float = Field(25.0, ge=0, le=60, description="2nd metatarsal shaft to horizontal, deg")
-    mtp_extension: float = Field(20.0, ge=0, le=60, description="metatarsophalangeal extension, deg")
+    mtp_extension: float | None = Field(None, ge=0, le=60, description=(
+        "metatarsophalangeal extension at the start, deg: metatarsal 2's declination minus its proximal phalanx's; "
+        "all toes turn together about their metatarsal heads to reach it. null (default): they only follow the heads, "
+        "and the joints extend by the heel raise alone (the coarse phantom: 14.0 -> 17.1 deg); on the coarse phantom "
+        "a further turn of 1.7 deg inverts the thin tissue over the first MTP joint's dorsum"))
     muscle_shares: Literal["thesis", "delp1990"] = "thesis"
     joint_clearance: float = Field(4.0, ge=0, description="soft tissue within this distance of both bones of a modelled joint is removed (the joint contact carries that load; at 2 mm the thin tissue left in the joint recesses was pinched and inverted under load), mm")
     cartilage_clearance: float = Field(2.5, ge=0, description="soft tissue with every node within this distance of two bones that no contact pair models (interphalangeal, intercuneiform, Lisfranc, intermetatarsal and sesamoid joints) is cartilage, a continuum with the cartilage's E and nu (thesis Table 2.2.2.1), not plantar fat; 0: off, mm")

@@ -148,9 +148,10 @@ def prepare_meshes(cfg: Config, out: Path, log: Callable[[str], None]):
     log(f"geometry: {labels.shape} voxels in {time.perf_counter() - t0:.1f} s; meshing at '{cfg.resolution}' ...")
     foot = mesh_volume(labels, affine, cfg.resolution)
     log(f"mesh: {foot.n_nodes} nodes, {foot.n_tets} tets in {time.perf_counter() - t0:.1f} s; posing ...")
-    pose = pose_foot(foot, cfg.loading.metatarsal2_angle)
+    pose = pose_foot(foot, cfg.loading.metatarsal2_angle, cfg.loading.mtp_extension)
     log(f"pose: heel raised by {pose['rotation_deg']:.2f} deg about the MTP axis: metatarsal 2 "
-        f"{pose['mt2_before_deg']:.1f} -> {pose['mt2_after_deg']:.1f} deg")
+        f"{pose['mt2_before_deg']:.1f} -> {pose['mt2_after_deg']:.1f} deg; toes turned {pose['toe_rotation_deg']:.2f} deg "
+        f"about their heads: MTP 2 extended {pose['mtp2_extension_before_deg']:.1f} -> {pose['mtp2_extension_deg']:.1f} deg")
     pad = forefoot_pad(foot, find_landmarks(foot), cfg.pad.thickness, PAD_SIZE[cfg.resolution]) if cfg.pad.enabled else None
     mdir.mkdir(parents=True, exist_ok=True)
     foot.info.update({"pose": pose, "source": notes})

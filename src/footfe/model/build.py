@@ -129,14 +129,22 @@ def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
     return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
 
 
-def pose_foot(mesh, angle_deg: float) -> dict:
+def mtp_extension(nodes: np.ndarray, bone_nodes: dict, anterior: np.ndarray, k: int = 2) -> float:
+    """Extension (dorsiflexion) of metatarsophalangeal joint ``k``, deg: the metatarsal's
+    declination minus its proximal phalanx's, both shaft axes against the horizontal plane."""
+    return shaft_angle(nodes[bone_nodes[f"metatarsal{k}"]], anterior) - shaft_angle(nodes[bone_nodes[f"proximal_phalanx{k}"]], anterior)
+
+
+def pose_foot(mesh, angle_deg: float, mtp_extension_deg: float | None = None) -> dict:
     """Put the foot in push-off: raise the heel by rotating the leg, hind-, mid- and forefoot bones
     about the metatarsophalangeal (MTP) axis through the 1st and 5th metatarsal heads until
-    metatarsal 2 makes ``angle_deg`` with the horizontal, while the toes only follow their
-    metatarsal head's centre without rotating (so the MTP joints extend by that angle, as in heel
-    rise). Bones move rigidly; the soft tissue's displacement is the harmonic (graph-Laplace)
-    interpolation of the bones' displacements, so it deforms smoothly and no element inverts
-    (checked). The posed geometry is the new stress-free reference. Modifies ``mesh.nodes``."""
+    metatarsal 2 makes ``angle_deg`` with the horizontal. The toes follow their metatarsal head's
+    centre and turn about it (about the same axis) so that MTP 2 is extended by
+    ``mtp_extension_deg`` (None: the toes do not turn, and the MTP joints extend by the heel's
+    rotation, as in heel rise). Bones move rigidly; the soft tissue's displacement is the harmonic
+    (graph-Laplace) interpolation of the bones' displacements, so it deforms smoothly and no
+    element inverts (checked). The posed geometry is the new stress-free reference. Modifies
+    ``mesh.nodes``."""
     lm = find_landmarks(mesh)
     x0 = mesh.nodes.copy()
     pivot = lm["MTH1"]
@@ -144,31 +152,48 @@ def pose_foot(mesh, angle_deg: float) -> dict:
     axis /= np.linalg.norm(axis)
     current = metatarsal_angle(mesh, 2)
     target = float(angle_deg)
-    info = {"mt2_before_deg": current}
-    if abs(target - current) < 1e-3:
-        return {**info, "rotation_deg": 0.0, "mt2_after_deg": current}
-    mt2 = x0[lm.bone_nodes["metatarsal2"]]
+    lab = mesh.tet_label
+    bone_nodes = {name: np.unique(mesh.tets[lab == i]) for i, name in enumerate(L.BONES, start=1)}
+    ext0 = mtp_extension(x0, bone_nodes, lm.frame.anterior)
+    info = {"mt2_before_deg": current, "mtp2_extension_before_deg": ext0}
+    mt2 = x0[bone_nodes["metatarsal2"]]
 
     def angle_after(theta):
         return shaft_angle((mt2 - pivot) @ _rotation(axis, theta).T + pivot, lm.frame.anterior)
 
     from scipy.optimize import brentq
 
-    sense = 1.0 if angle_after(np.radians(1.0)) > current else -1.0
-    span = sense * np.radians(45.0) * np.sign(target - current)
-    theta = brentq(lambda t: angle_after(t) - target, *sorted((0.0, span)), xtol=1e-10)
-    lab = mesh.tet_label
-    bone_nodes = [(name, np.unique(mesh.tets[lab == i])) for i, name in enumerate(L.BONES, start=1)]
+    theta = 0.0
+    if abs(target - current) >= 1e-3:
+        sense = 1.0 if angle_after(np.radians(1.0)) > current else -1.0
+        span = sense * np.radians(45.0) * np.sign(target - current)
+        theta = brentq(lambda t: angle_after(t) - target, *sorted((0.0, span)), xtol=1e-10)
+    # the toes only translate in the heel raise, so MTP 2's extension then is the metatarsal's new
+    # declination minus the phalanx's unchanged one; a toe turn of +phi about the axis lowers the
+    # phalanx's declination by phi times the sense found here
+    pp2, c2 = x0[bone_nodes["proximal_phalanx2"]], lm["MTH2"]
+    decl = lambda ph: shaft_angle((pp2 - c2) @ _rotation(axis, ph).T + c2, lm.frame.anterior)  # noqa: E731
+    phi = 0.0
+    if mtp_extension_deg is not None:
+        want = target - float(mtp_extension_deg)  # the proximal phalanx's declination that gives it
+        if abs(decl(0.0) - want) >= 1e-3:
+            sense = 1.0 if decl(np.radians(1.0)) > decl(0.0) else -1.0
+            span = sense * np.radians(60.0) * np.sign(want - decl(0.0))
+            phi = brentq(lambda t: decl(t) - want, *sorted((0.0, span)), xtol=1e-10)
+    if theta == 0.0 and phi == 0.0:
+        return {**info, "rotation_deg": 0.0, "toe_rotation_deg": 0.0, "mt2_after_deg": current, "mtp2_extension_deg": ext0}
+    bones = list(bone_nodes.items())
     # in sub-steps of <= 0.5 deg, each interpolated on the current geometry with edge weights
     # 1 / length^2, which keeps the small elements near the joints from collapsing
-    n_sub = max(1, int(np.ceil(np.degrees(abs(theta)) / 0.5)))
+    n_sub = max(1, int(np.ceil(max(np.degrees(abs(theta)), np.degrees(abs(phi))) / 0.5)))
     for k in range(1, n_sub + 1):
         R = _rotation(axis, theta * k / n_sub)
+        Rt = _rotation(axis, phi * k / n_sub)
         disp = np.full(x0.shape, np.nan)
-        for name, nd in bone_nodes:
+        for name, nd in bones:
             if "phalanx" in name:
                 c = lm[f"MTH{name[-1]}"]
-                disp[nd] = (R @ (c - pivot) + pivot) - c
+                disp[nd] = (x0[nd] - c) @ Rt.T + (R @ (c - pivot) + pivot) - x0[nd]
             else:
                 disp[nd] = (x0[nd] - pivot) @ R.T + pivot - x0[nd]
         # bones go to their target positions; the tissue follows from where it is now
@@ -177,9 +202,11 @@ def pose_foot(mesh, angle_deg: float) -> dict:
     ratio = vol / tet_volumes(x0, mesh.tets)
     if np.any(vol <= 0):
         mesh.nodes = x0
-        raise ModelError(f"posing to {angle_deg} deg inverts {(vol <= 0).sum()} elements; use a smaller angle or a scan "
-                         "taken closer to the push-off posture")
-    return {**info, "rotation_deg": float(np.degrees(abs(theta))), "mt2_after_deg": metatarsal_angle(mesh, 2),
+        raise ModelError(f"posing to {angle_deg} deg (MTP extension {mtp_extension_deg} deg) inverts {(vol <= 0).sum()} "
+                         "elements; use smaller angles or a scan taken closer to the push-off posture")
+    return {**info, "rotation_deg": float(np.degrees(abs(theta))), "toe_rotation_deg": float(np.degrees(phi)),
+            "mt2_after_deg": metatarsal_angle(mesh, 2),
+            "mtp2_extension_deg": mtp_extension(mesh.nodes, bone_nodes, lm.frame.anterior),
             "min_volume_ratio": float(ratio.min())}
 
 
