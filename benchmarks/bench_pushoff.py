@@ -25,6 +25,7 @@ def main() -> None:
     ap.add_argument("--config", type=Path, default=None, help="case file (defaults: the thesis model, coarse)")
     ap.add_argument("--increment", type=float, default=0.1, help="first increment, fraction of each level's step")
     ap.add_argument("--levels", type=int, default=1, help="load levels (steps) up to --tmf, GRF printed after each")
+    ap.add_argument("--case", default="baseline", help="a case of the config (its muscle_scale), e.g. toe_flexors_off")
     args = ap.parse_args()
 
     from footfe.config import Config, load_config
@@ -48,13 +49,17 @@ def main() -> None:
         print(f"{time.perf_counter() - t0:6.0f} s  load {r.time:.3f} (dt {r.dt:.3g})  {r.iterations:2d} it  "
               f"{'ok ' if r.converged else 'cut'}  |R|max: {res}  {r.reason}", flush=True)
 
+    cases = {c.name: c for c in cfg.cases}
+    if args.case not in cases:
+        raise SystemExit(f"--case {args.case!r}: the config's cases are {sorted(cases)}")
+    scale = cases[args.case].muscle_scale or None
     solver = NewtonSolver(fm.model, solver_options(cfg), contributions=fm.contributions(), on_increment=report)
     # the load in --levels steps, each ramped from the last: GRF / TMF along the way shows whether
     # the ground's share grows with load (stiffening plantar tissue) or stays where it starts
     tmf, summ, iters, incs = 0.0, None, 0, 0
     for k in range(1, args.levels + 1):
         level = args.tmf * k / args.levels
-        step = dataclasses.replace(fm.step(f"push-off {k}", level),
+        step = dataclasses.replace(fm.step(f"push-off {k}", level, scale),
                                    incrementation=Incrementation(args.increment, 1.0, 1e-3, 0.5, 100))
         summ = solver.run_step(step)
         iters, incs = iters + summ.iterations, incs + summ.increments
@@ -70,7 +75,18 @@ def main() -> None:
           f"({wall / max(iters, 1):.1f} s each)")
     print(f"reached TMF {tmf:.0f} N: GRF vertical {grf[2]:.1f} N, AP {grf @ fm.landmarks.frame.anterior:.1f} N "
           f"(GRF / TMF {grf[2] / max(tmf, 1e-9):.3f}; thesis 623.1 / 2382 = 0.262)")
-    sp = ankle_moment_split(fm, solver.u, tmf)
+    # where the vertical GRF lands (the regions of results.plantar)
+    from footfe.results.contact import contact_states
+    from footfe.results.plantar import region_masks, regional_metrics
+
+    pad = {s.pair: s for s in contact_states(fm.model)}.get("FOOT_PAD")
+    if pad is not None:
+        reg = regional_metrics(pad, region_masks(fm.model.nodes, pad.nodes, fm.landmarks), fm.landmarks.frame)
+        total = sum(r["force_N"] for r in reg.values())
+        print("plantar force by region (N, % of the regions' sum; peak kPa): " + ", ".join(
+            f"{k} {r['force_N']:.1f} ({100 * r['force_N'] / max(total, 1e-9):.0f} %; {r['peak_pressure_kPa']:.0f})"
+            for k, r in reg.items() if r["force_N"] > 0.05))
+    sp = ankle_moment_split(fm, solver.u, tmf, scale)
     print(f"muscle moment about the ankle: {sp['muscles_Nmm'] / 1e3:.2f} N m (closure {sp['closure']:.1e}); carried by")
     for name, d in sorted(sp["parts"].items(), key=lambda kv: -sum(kv[1].values())):
         tot = sum(d.values())
