@@ -49,7 +49,7 @@ def main() -> None:
         print(f"{time.perf_counter() - t0:6.0f} s  load {r.time:.3f} (dt {r.dt:.3g})  {r.iterations:2d} it  "
               f"{'ok ' if r.converged else 'cut'}  |R|max: {res}  {r.reason}", flush=True)
 
-    cases = {c.name: c for c in cfg.cases}
+    cases = {c.name: c for c in cfg.loading.cases}
     if args.case not in cases:
         raise SystemExit(f"--case {args.case!r}: the config's cases are {sorted(cases)}")
     scale = cases[args.case].muscle_scale or None
