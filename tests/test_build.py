@@ -235,3 +235,33 @@ def test_ankle_ligaments_arise_from_the_malleoli(foot_model):
         assert np.isin(e[:, 0], lm.bone_nodes[spec.bone_a]).all() and np.isin(e[:, 1], lm.bone_nodes[spec.bone_b]).all()
         assert (np.linalg.norm(m.nodes[e[:, 0]] - lm[spec.origin], axis=1) <= atlas.ORIGIN_RADIUS + 1e-9).all(), spec.name
         assert (np.linalg.norm(m.nodes[e[:, 1]] - m.nodes[e[:, 0]], axis=1) >= atlas.LIGAMENT_MIN_LENGTH - 1e-9).all()
+
+
+def test_toe_flexors_off_loads_the_toes_less_and_the_metatarsal_heads_more(foot_model):
+    """The thesis's second case (FHL = FDL = 0) at the same total muscle force, on the coarse
+    phantom: the hallux and the lesser toes carry less, the metatarsal heads more (measured at
+    894 N with benchmarks/bench_pushoff.py --case: hallux 15.6 -> 11.2 N, MTH2 8.5 -> 9.0 N)."""
+    import dataclasses
+
+    from footfe.model.model import Incrementation
+    from footfe.results.contact import contact_states
+    from footfe.results.plantar import region_masks, regional_metrics
+    from footfe.run import solver_options
+    from footfe.solver.newton import NewtonSolver
+
+    fm, _ = foot_model
+    cfg = Config()
+    off = next(c for c in cfg.loading.cases if c.name == "toe_flexors_off").muscle_scale
+    force = {}
+    for name, scale in (("baseline", None), ("toe_flexors_off", off)):
+        solver = NewtonSolver(fm.model, solver_options(cfg), contributions=fm.contributions())
+        step = dataclasses.replace(fm.step(name, 300.0, scale), incrementation=Incrementation(0.25, 1.0, 1e-3, 0.5, 100))
+        assert solver.run_step(step).converged
+        pad = {s.pair: s for s in contact_states(fm.model)}["FOOT_PAD"]
+        reg = regional_metrics(pad, region_masks(fm.model.nodes, pad.nodes, fm.landmarks), fm.landmarks.frame)
+        force[name] = {k: r["force_N"] for k, r in reg.items()}
+    base, offc = force["baseline"], force["toe_flexors_off"]
+    toes = lambda f: f["hallux"] + f["lesser_toes"]  # noqa: E731
+    heads = lambda f: sum(f[f"MTH{k}"] for k in range(1, 6))  # noqa: E731
+    assert toes(offc) < 0.97 * toes(base), (toes(base), toes(offc))
+    assert heads(offc) > heads(base), (heads(base), heads(offc))
