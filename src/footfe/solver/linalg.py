@@ -36,7 +36,21 @@ try:  # CHOLMOD needs Debian's libsuitesparse-dev at build time (see .ci/run)
 except ImportError:  # pragma: no cover - exercised on machines without SuiteSparse
     _cholmod = None
 
+def _point_pypardiso_at_mkl() -> None:
+    """pypardiso looks for MKL's runtime with a recursive glob over the whole environment (1 s at
+    every import); MKL's wheel puts it in <prefix>/lib, so it is named there first."""
+    import glob
+    import os
+    import sys
+
+    if "PYPARDISO_MKL_RT" not in os.environ:
+        found = sorted(glob.glob(os.path.join(sys.prefix, "lib", "libmkl_rt.so*")))
+        if found:
+            os.environ["PYPARDISO_MKL_RT"] = found[0]
+
+
 try:  # MKL's wheels exist for x86-64 only (pyproject.toml)
+    _point_pypardiso_at_mkl()
     from pypardiso import PyPardisoSolver as _PyPardisoSolver
     from pypardiso.pardiso_wrapper import PyPardisoError as _PyPardisoError
 except (ImportError, OSError):  # pragma: no cover - exercised on machines without MKL
