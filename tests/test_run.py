@@ -38,6 +38,10 @@ def test_run_writes_a_consistent_results_folder(run_dir):
     assert total["converged"]
     s = json.loads((run_dir / "baseline" / "summary.json").read_text())
     assert abs(s["grf_N"]["vertical"] - 2.0) <= 0.15 * 2.0
+    from footfe.solver.linalg import available_backends
+
+    used = s["solver_statistics"]["linear_solver_used"]  # what 'auto' picked: the first installed backend
+    assert used.split("-")[0].split("+")[0] == available_backends()[0], used
     for f in ("results.vtu", "contact.csv", "plantar.csv", "sensor_grid.csv", "pressure.png", "nodal.csv", "state.npz",
               "joint_motion.csv", "soft_tissue_strain.csv", "results.pvd", "history.pvd"):
         assert (run_dir / "baseline" / f).exists(), f
