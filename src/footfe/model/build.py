@@ -182,7 +182,6 @@ def pose_foot(mesh, angle_deg: float, mtp_extension_deg: float | None = None) ->
             phi = brentq(lambda t: decl(t) - want, *sorted((0.0, span)), xtol=1e-10)
     if theta == 0.0 and phi == 0.0:
         return {**info, "rotation_deg": 0.0, "toe_rotation_deg": 0.0, "mt2_after_deg": current, "mtp2_extension_deg": ext0}
-    bones = list(bone_nodes.items())
     # in sub-steps of <= 0.5 deg, each interpolated on the current geometry with edge weights
     # 1 / length^2, which keeps the small elements near the joints from collapsing
     n_sub = max(1, int(np.ceil(max(np.degrees(abs(theta)), np.degrees(abs(phi))) / 0.5)))
@@ -190,7 +189,7 @@ def pose_foot(mesh, angle_deg: float, mtp_extension_deg: float | None = None) ->
         R = _rotation(axis, theta * k / n_sub)
         Rt = _rotation(axis, phi * k / n_sub)
         disp = np.full(x0.shape, np.nan)
-        for name, nd in bones:
+        for name, nd in bone_nodes.items():
             if "phalanx" in name:
                 c = lm[f"MTH{name[-1]}"]
                 disp[nd] = (x0[nd] - c) @ Rt.T + (R @ (c - pivot) + pivot) - x0[nd]

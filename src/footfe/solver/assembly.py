@@ -231,7 +231,7 @@ class Assembler:
             self.force_scale = last[3]
             return last[4].copy(), (last[1] if tangent else None), last[2]
         f, K, W = self._assemble(u, tangent, want_energy)
-        self._last = (u.copy(), K, W, self.force_scale, f)
+        self._last = (u.copy(), K, W, self.force_scale, f.copy())  # the caller may change its f in place
         return f, K, W
 
     def _assemble(self, u: np.ndarray, tangent: bool, want_energy: bool):

@@ -488,13 +488,15 @@ def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt,
         u = step_u
         u[free] += s * delta
         R = f_ext - f_int
-        r_max = float(np.abs(R[free]).max()) if len(free) else 0.0
+        a_R = np.abs(R[free])
+        worst = int(np.argmax(a_R)) if len(free) else -1
+        r_max = float(a_R[worst]) if len(free) else 0.0
         c_max = float(np.abs(s * delta).max()) if len(free) else 0.0
         du_max = float(np.abs(u - u_conv).max())
         q = np.mean([*q_hist, _force_scale(f_int, flux, system.asm)])
         rec.residuals.append(r_max)
         rec.corrections.append(c_max)
-        rec.residual_nodes.append(int(free[np.argmax(np.abs(R[free]))]) // 3 if len(free) else -1)
+        rec.residual_nodes.append(int(free[worst]) // 3 if len(free) else -1)
         if not np.isfinite(r_max):
             rec.reason = f"iteration {it}: non-finite residual"
             return u_conv, False, None
