@@ -170,29 +170,29 @@ class Assembler:
         out_j[sl] = J
         if np.any(J <= 0):
             return
-        C = np.einsum("mkI,mkJ->mIJ", F, F)
+        Ft = F.transpose(0, 2, 1)
+        C = np.matmul(Ft, F)
         if tangent:
             S, D = d.material.stress_tangent(C)
         else:
             S = d.material.stress(C)
         if out_w is not None:
             out_w[sl] = V * d.material.energy(C)
-        S3 = voigt_to_sym(S)
-        P = np.einsum("miK,mKJ->miJ", F, S3)
-        out_f[sl] = (V[:, None, None] * np.einsum("miJ,maJ->mai", P, dN)).reshape(-1, 12)
+        VS = voigt_to_sym(S)
+        VS *= V[:, None, None]  # the volume folded into S and D once, not into the 144 entries of K
+        # f_ai = V P_iJ dN_aJ with P = F S; all products are batched matmuls (NumPy's matmul kernel
+        # is 5-10x faster than einsum on stacks of small matrices)
+        np.matmul(dN, np.matmul(VS, Ft), out=out_f[sl].reshape(-1, 4, 3))
         if not tangent:
             return
         m = len(V)
         B = strain_displacement(F, dN)
-        DB = np.einsum("mpq,mqj->mpj", D, B)
-        K = np.einsum("mpi,mpj->mij", B, DB)
-        SdN = np.einsum("mIJ,mbJ->mbI", S3, dN)
-        geo = np.einsum("maI,mbI->mab", dN, SdN)  # dN_a . S . dN_b, (m, 4, 4)
+        K = out_k[sl]
+        np.matmul(B.transpose(0, 2, 1), np.matmul(D * V[:, None, None], B), out=K)
+        geo = np.matmul(dN, np.matmul(VS, dN.transpose(0, 2, 1)))  # V dN_a . S . dN_b, (m, 4, 4)
         K4 = K.reshape(m, 4, 3, 4, 3)
         for i in range(3):
             K4[:, :, i, :, i] += geo
-        K *= V[:, None, None]
-        out_k[sl] = K
 
     # ------------------------------------------------------------------ trusses
     @staticmethod

@@ -27,7 +27,8 @@ def tet_gradients(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def deformation_gradient(ue: np.ndarray, dN: np.ndarray) -> np.ndarray:
     """F = I + sum_a u_a (x) dN_a for element displacements ue (m, 4, 3); returns (m, 3, 3)."""
-    F = np.einsum("mai,maJ->miJ", ue, dN)
+    # batched matmul, not einsum: NumPy's matmul kernel is 5-10x faster on stacks of 3x4 matrices
+    F = np.matmul(ue.transpose(0, 2, 1), dN)
     F[:, 0, 0] += 1.0
     F[:, 1, 1] += 1.0
     F[:, 2, 2] += 1.0
@@ -49,8 +50,9 @@ def strain_displacement(F: np.ndarray, dN: np.ndarray) -> np.ndarray:
     B[p, (a, i)] = F_iI dN_aJ + F_iJ dN_aI for shear pairs p = (I, J), and F_iI dN_aI for I = J.
     """
     m = len(F)
-    B = np.einsum("mip,map->mpai", F[:, :, _VI], dN[:, :, _VJ])
-    B[:, 3:] += np.einsum("mip,map->mpai", F[:, :, _VJ[3:]], dN[:, :, _VI[3:]])
+    # outer products by broadcasting: (m, 6, 4, 1) * (m, 6, 1, 3) -> (m, 6 p, 4 a, 3 i)
+    B = dN[:, :, _VJ].transpose(0, 2, 1)[:, :, :, None] * F[:, :, _VI].transpose(0, 2, 1)[:, :, None, :]
+    B[:, 3:] += dN[:, :, _VI[3:]].transpose(0, 2, 1)[:, :, :, None] * F[:, :, _VJ[3:]].transpose(0, 2, 1)[:, :, None, :]
     return B.reshape(m, 6, 12)
 
 
