@@ -644,14 +644,15 @@ class NodeToSurface:
             self.anchor_tri, self.anchor_bary = tri, bary
         self.status_conv = status.copy()
 
-    def status_changes(self) -> int:
+    def status_changes(self, closure_only: bool = False) -> int:
         """Contact points carrying pressure (> 1 % of the peak) whose status (open / stick / slip)
-        differs from the previous iterate's."""
+        differs from the previous iterate's; with ``closure_only``, those that opened or closed."""
         if self._last is None:
             return 0
         p, status = self._last["p"], self._last["status"]
         pmax = float(p.max()) if len(p) else 0.0
-        return int(((status != self._status_check) & (p > 1e-2 * pmax)).sum())
+        differs = (status > 0) != (self._status_check > 0) if closure_only else status != self._status_check
+        return int((differs & (p > 1e-2 * pmax)).sum())
 
     def end_iteration(self):
         """The Newton iterate is final: its status is what the next iteration's is compared with
@@ -673,9 +674,12 @@ class NodeToSurface:
                 self._n_aug += 1
                 self.lam = np.where(closed, p, 0.0)
                 return f"contact pair {self.pair.name!r}: augmented-Lagrangian update {self._n_aug} (penetration {worst:.2g} x tolerance)"
-        changed = self.status_changes()
+        # CalculiX's rule (checkconvergence: the contact set must be stable): a point that opened or
+        # closed refuses convergence; one that only changed between stick and slip does not, the
+        # residual being exact either way (measured on bench_contact: 3 of 42 iterations)
+        changed = self.status_changes(closure_only=True)
         if changed:
-            return f"contact pair {self.pair.name!r}: status of {changed} contact point(s) changed in the last iteration"
+            return f"contact pair {self.pair.name!r}: {changed} contact point(s) opened or closed in the last iteration"
         return None
 
     # --------------------------------------------------------------------------- constraints

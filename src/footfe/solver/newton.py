@@ -5,6 +5,8 @@ of the previous step (ABAQUS *STATIC, AMPLITUDE=RAMP). An increment converges, i
 spirit, when both
     max |R_free| <= R_n * q~       (R_n = 5e-3; q~ = time-averaged mean internal force magnitude)
     max |du|     <= C_n * max |Du| (C_n = 1e-2; du = last correction, Du = increment so far)
+                    (or the next one, estimated from the residual's rate as |du| r_i / r_(i-1), is;
+                    CalculiX's checkconvergence)
 hold. Increments grow by 1.5 after two consecutive increments that converged in <= 5 iterations,
 and are cut back by 0.25 on divergence, on inverted elements, on a singular tangent or after
 ``max_iterations``; below the minimum increment the step stops with a report of the last
@@ -513,7 +515,12 @@ def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt,
         # boundary) keeps the correction large while the residual dips inside the tolerance once
         # per cycle (measured: period-3 cycles 0.1 / 0.016 / 0.0044 N, q ~ 0.5 N): once slow, a
         # residual within R_p is equilibrium enough (the residual is exact; the correction is not)
-        if (res_ok and (c_max <= opt.displacement_tol * max(du_max, 1e-300) or settled)) or r_max <= 1e-13 * max(q, 1e-300) or (q == 0 and r_max == 0):
+        # CalculiX's checkconvergence (and ABAQUS's rate estimate): once the residual is within its
+        # tolerance and still falling, the next correction is estimated as c r_i / r_(i-1); when that
+        # is under C_n Du the increment has converged (measured on bench_contact: 2 of 43 iterations)
+        c_next = c_max * r_max / rec.residuals[-2] if it > 1 and 0 < r_max < rec.residuals[-2] else np.inf
+        small_c = min(c_max, c_next) <= opt.displacement_tol * max(du_max, 1e-300)
+        if (res_ok and (small_c or settled)) or r_max <= 1e-13 * max(q, 1e-300) or (q == 0 and r_max == 0):
             refusal = system.hook("check_iteration")
             # the residual is exact whatever the contact status (penalty laws are continuous), so a
             # status flip only earns more iterations a few times: points cycling on the stick/slip
