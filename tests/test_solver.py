@@ -326,3 +326,92 @@ def test_extrapolated_start_cuts_iterations_and_keeps_the_solution():
     # the same equilibrium: total push force exact, nodal reactions within the residual tolerance
     assert np.allclose(rf[True].sum(axis=0), rf[False].sum(axis=0), rtol=1e-6, atol=1e-9)
     assert np.abs(rf[True] - rf[False]).max() <= 5e-3 * np.abs(rf[False]).max()  # measured 9e-4
+
+
+def test_bfgs_direction_is_the_textbook_bfgs_inverse_on_the_factorised_kernel():
+    """The two-loop recursion against the dense BFGS inverse update
+    H+ = (I - rho s y^T) H (I - rho y s^T) + rho s s^T applied pair by pair to H0 = K0^-1; H
+    satisfies the newest secant condition H y = s exactly."""
+    from footfe.solver.newton import _bfgs_direction
+
+    rng = np.random.default_rng(4)
+    n = 12
+    A = rng.normal(size=(n, n))
+    K0 = A @ A.T + n * np.eye(n)
+    K1 = K0 + np.diag(rng.uniform(0.5, 2.0, n))  # the "true" tangent the secants sample
+
+    class Kernel:
+        def resolve(self, b):
+            return np.linalg.solve(K0, b)
+
+    updates, H = [], np.linalg.inv(K0)
+    for _ in range(4):
+        s = rng.normal(size=n)
+        y = K1 @ s
+        rho = 1.0 / (s @ y)
+        updates.append((s, y, rho))
+        V = np.eye(n) - rho * np.outer(y, s)
+        H = V.T @ H @ V + rho * np.outer(s, s)
+    r = rng.normal(size=n)
+    assert np.allclose(_bfgs_direction(Kernel(), updates, r), H @ r, rtol=1e-12, atol=1e-12)
+    s, y, _ = updates[-1]
+    assert np.allclose(_bfgs_direction(Kernel(), updates, y), s, rtol=1e-10)
+
+
+def test_linear_solver_resolve_reuses_the_last_factorisation_of_every_backend():
+    import scipy.sparse as sp
+
+    from footfe.errors import LinearSolverError
+    from footfe.solver import linalg
+
+    rng = np.random.default_rng(5)
+    n = 300
+    A = sp.random(n, n, density=0.01, random_state=6)
+    K = (A @ A.T + 4.0 * sp.eye(n)).tocsc()
+    b1, b2 = rng.normal(size=n), rng.normal(size=n)
+    for backend in linalg.available_backends():
+        ls = linalg.LinearSolver(backend)
+        with pytest.raises(LinearSolverError, match="before any solve"):
+            ls.resolve(b1)
+        ls.solve(K, b1)
+        assert np.allclose(ls.resolve(b2), sp.linalg.spsolve(K, b2), rtol=1e-9, atol=1e-12), backend
+
+
+@pytest.mark.parametrize("problem", ["ogden", "friction"])
+def test_quasi_newton_reaches_the_full_newton_solution_with_fewer_factorisations(problem, monkeypatch):
+    """ABAQUS's *SOLUTION TECHNIQUE, TYPE=QUASI-NEWTON (FEBio's BFGS): the same equilibrium as
+    full Newton, from fewer tangent factorisations (a hyperelastic compression; a block pressed
+    and pushed on a frictional plane through contact stick and slip)."""
+    from footfe.contact import verification as cv
+    from footfe.solver import linalg
+
+    if problem == "ogden":
+        model = cases.uniaxial_model(plantar_tissue(), [0.6], cells=3)
+        st = model.steps[0]
+        model = Model(model.nodes, model.solid_blocks, steps=[Step("one", st.boundary, incrementation=Incrementation(0.25, 1, 1e-3, 0.25))])
+    else:
+        model = cv.friction_block_model(0.0, push="displacement")
+    factorisations = {"n": 0}
+    real_solve = linalg.LinearSolver.solve
+
+    def counting(self, K, b, symmetric=True):
+        factorisations["n"] += 1
+        return real_solve(self, K, b, symmetric)
+
+    monkeypatch.setattr(linalg.LinearSolver, "solve", counting)
+    out = {}
+    for tech in ("full newton", "quasi-newton"):
+        factorisations["n"] = 0
+        sol = solve(model, SolverOptions(technique=tech, residual_tol=1e-7, displacement_tol=1e-7, max_iterations=40))
+        assert sol.converged, (tech, sol.message)
+        out[tech] = (sol.u, sol.reactions, factorisations["n"])
+    (u_n, rf_n, k_n), (u_q, rf_q, k_q) = out["full newton"], out["quasi-newton"]
+    assert k_q < k_n, (k_q, k_n)
+    scale = np.abs(u_n).max()
+    assert np.abs(u_q - u_n).max() <= 1e-5 * scale, np.abs(u_q - u_n).max() / scale
+    assert np.allclose(rf_q.sum(axis=0), rf_n.sum(axis=0), rtol=1e-5, atol=1e-9 * np.abs(rf_n).max())
+
+
+def test_an_unknown_newton_technique_is_refused_with_the_allowed_ones():
+    with pytest.raises(ValueError, match="quasi-newton"):
+        SolverOptions(technique="bfgs")

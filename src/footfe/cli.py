@@ -50,6 +50,7 @@ def solve(
     deck: Path = typer.Argument(..., help="ABAQUS/CalculiX input deck (.inp) of the supported subset"),
     out: Path = typer.Option(None, "-o", "--out", help="results folder (default: DECK name without .inp)"),
     backend: str = typer.Option("auto", help="linear solver: auto, pardiso, cholmod or superlu"),
+    technique: str = typer.Option("full newton", help="'full newton' or 'quasi-newton' (BFGS, FEBio's default)"),
     overwrite: bool = typer.Option(False, help="replace an existing results folder"),
 ) -> None:
     """Solve DECK.inp and write results.vtu, nodal.csv, elements.csv and summary.json into DIR
@@ -59,6 +60,10 @@ def solve(
     from footfe.solver.newton import SolverOptions
     from footfe.solver.newton import solve as run_solve
 
+    from footfe.solver.newton import TECHNIQUES
+
+    if technique not in TECHNIQUES:
+        _fail(f"--technique {technique!r} is not one of {', '.join(repr(t) for t in TECHNIQUES)}")
     out = out or deck.with_suffix("")
     if out.exists() and any(out.iterdir()) and not overwrite:
         _fail(f"results folder {str(out)!r} exists and is not empty; pass --overwrite or choose -o DIR")
@@ -73,7 +78,7 @@ def solve(
             typer.echo(f"  {rec.step}  inc {rec.increment:3d}  t={rec.time:.4g}  dt={rec.dt:.3g}  iter {rec.iterations:2d}  |R|max={r}  {state}")
 
         t0 = time.perf_counter()
-        sol = run_solve(model, SolverOptions(backend=backend), on_increment=progress)
+        sol = run_solve(model, SolverOptions(backend=backend, technique=technique), on_increment=progress)
         wall = time.perf_counter() - t0
     except FootFEError as exc:
         _fail(str(exc))

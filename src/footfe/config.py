@@ -95,6 +95,10 @@ class LoadingConfig(_Strict):
 
 class SolverConfig(_Strict):
     backend: Literal["auto", "pardiso", "cholmod", "superlu"] = "auto"
+    technique: Literal["full newton", "quasi-newton"] = Field("full newton", description=(
+        "ABAQUS's *SOLUTION TECHNIQUE: 'full newton' factorises the tangent every iteration; "
+        "'quasi-newton' (FEBio's BFGS) once per increment, then BFGS updates"))
+    reform_kernel: int = Field(8, ge=1, description="quasi-newton: BFGS updates before the tangent is formed again")
     residual_tol: float = Field(5e-3, gt=0)
     displacement_tol: float = Field(1e-2, gt=0)
     force_norm_tol: float | None = Field(5e-3, gt=0, lt=0.1, description=(

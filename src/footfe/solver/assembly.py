@@ -240,7 +240,9 @@ class Assembler:
         abs_sum, abs_n = 0.0, 0
         data = np.zeros(self.nnz) if tangent else None
         energy = 0.0
-        pool = ThreadPoolExecutor(self.n_threads) if self.n_threads > 1 else None
+        # the residual alone is cheap per element: the pool's hand-offs cost more than the second
+        # core gains (measured on 48k tets: 45 ms serial against 64-74 ms on two threads)
+        pool = ThreadPoolExecutor(self.n_threads) if self.n_threads > 1 and tangent else None
         try:
             for name, d in self.solids:
                 m = len(d.V)

@@ -76,7 +76,17 @@ class _Pardiso:
     def __init__(self, mtype: int) -> None:
         self.mtype = mtype
         self.solver = _PyPardisoSolver(mtype=mtype)
+        if mtype == 2:
+            # MKL's defaults (iparm(1) = 0) add two iterative-refinement steps to every solve, each a
+            # further back-substitution: a Cholesky factor needs none (no perturbed pivots: a zero
+            # pivot is error -4). Set explicitly: METIS ordering, no refinement, report fill and
+            # flops. The refinement-free solve takes half the time (0.019 s against 0.044 s on the
+            # 26k-DOF contact tangent, 1e-14 relative residual).
+            it = self.solver.iparm
+            it[:] = 0
+            it[0], it[1], it[7], it[17], it[18] = 1, 2, 0, -1, -1
         self.key: tuple | None = None
+        self.factored: sp.csr_matrix | None = None  # the matrix of the last factorisation
         self._upper: tuple | None = None  # (pattern key of K, kept entries, indices, indptr)
 
     def upper(self, K: sp.csr_matrix) -> sp.csr_matrix:
@@ -109,14 +119,20 @@ class _Pardiso:
             self.key = key
         self.solver.set_phase(22)
         self.solver._call_pardiso(A, b)
+        self.factored = A
+        return self.resolve(b)
+
+    def resolve(self, b: np.ndarray) -> np.ndarray:
+        """Solve with the last factorisation (phase 33 only)."""
         self.solver.set_phase(33)
-        return self.solver._call_pardiso(A, b)
+        return self.solver._call_pardiso(self.factored, b)
 
     def release(self) -> None:
         if self.key is not None:
             self.solver.set_phase(-1)  # frees MKL's memory for this matrix
             self.solver._call_pardiso(sp.identity(1, format="csr"), np.zeros(1))
             self.key = None
+            self.factored = None
 
     def __del__(self) -> None:
         try:
@@ -128,7 +144,8 @@ class _Pardiso:
 class LinearSolver:
     """Solves K x = b for sparse K (n, n). ``backend``: 'auto', 'pardiso', 'cholmod' or 'superlu'.
 
-    ``last_backend`` says which factorisation the last solve used.
+    ``last_backend`` says which factorisation the last solve used; :meth:`resolve` solves another
+    right-hand side with it (a quasi-Newton iteration's back-substitution).
     """
 
     def __init__(self, backend: str = "auto") -> None:
@@ -149,10 +166,22 @@ class LinearSolver:
         self._pattern_key: tuple | None = None
         self._pardiso: dict[int, _Pardiso] = {}
         self.last_backend = ""
+        self._resolve = None  # b -> x with the last factorisation
+
+    def resolve(self, b: np.ndarray) -> np.ndarray:
+        """x = K^-1 b with the K of the last :meth:`solve` (its factorisation reused)."""
+        if self._resolve is None:
+            raise LinearSolverError("resolve() before any solve(): there is no factorisation to reuse")
+        x = self._resolve(b)
+        if not np.all(np.isfinite(x)):
+            raise LinearSolverError("the reused factorisation returned non-finite values")
+        return x
 
     def solve(self, K: sp.spmatrix, b: np.ndarray, symmetric: bool = True) -> np.ndarray:
         K = sp.csc_matrix(K)
+        self._resolve = None
         if K.shape[0] == 0:
+            self._resolve = np.zeros_like
             return np.zeros_like(b)
         if self.backend == "pardiso" or (self.backend == "auto" and _PyPardisoSolver is not None):
             return self._pardiso_solve(K, b, symmetric)
@@ -189,6 +218,7 @@ class LinearSolver:
                                         "memory, -4 zero pivot)") from None
             self.last_backend = "pardiso" if mtype == 2 else "pardiso-lu"
             _check_solution(K, x, b, "PARDISO")
+            self._resolve = solver.resolve
             return x
         raise AssertionError("unreachable")  # pragma: no cover
 
@@ -203,6 +233,7 @@ class LinearSolver:
         self._factor = factor
         x = factor(b)
         _check_solution(K, x, b, "CHOLMOD")
+        self._resolve = factor
         return x
 
     def _preconditioned_gmres(self, K: sp.csc_matrix, b: np.ndarray, rtol: float = 1e-10) -> np.ndarray | None:
@@ -222,6 +253,7 @@ class LinearSolver:
         if info != 0 or not np.all(np.isfinite(x)) or np.linalg.norm(K @ x - b) > 1e-8 * max(bnorm, 1e-300):
             return None
         self.last_backend = "cholmod+gmres"
+        self._resolve = lambda r: spla.gmres(K, r, M=M, rtol=rtol, atol=0.0, restart=40, maxiter=3)[0]
         return x
 
     def _lu(self, K: sp.csc_matrix, b: np.ndarray) -> np.ndarray:
@@ -236,6 +268,7 @@ class LinearSolver:
         if not np.all(np.isfinite(x)):
             raise LinearSolverError("LU solve returned non-finite values: the tangent is singular")
         self.last_backend = "superlu"
+        self._resolve = lu.solve
         return x
 
 

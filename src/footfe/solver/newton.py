@@ -36,6 +36,9 @@ from footfe.solver.assembly import Assembler, InvertedElementsError
 from footfe.solver.linalg import LinearSolver
 
 
+TECHNIQUES = ("full newton", "quasi-newton")
+
+
 @dataclass
 class SolverOptions:
     residual_tol: float = 5e-3  # ABAQUS R_n^alpha
@@ -54,6 +57,13 @@ class SolverOptions:
     growth: float = 1.5
     cutback: float = 0.25
     line_search: bool = True
+    # ABAQUS's *SOLUTION TECHNIQUE: "full newton" forms and factorises the tangent every iteration;
+    # "quasi-newton" (FEBio's default, BFGS) factorises it at the start of each increment and then
+    # corrects that factorisation with BFGS updates built from the residuals, each iteration costing a
+    # residual evaluation and a back-substitution; the kernel is reformed after reform_kernel
+    # updates (ABAQUS's REFORM KERNEL, 8) or when an update fails to lower the residual
+    technique: str = "full newton"
+    reform_kernel: int = 8
     # ABAQUS's *STATIC default (EXTRAPOLATION=LINEAR): an increment after the first of a step starts
     # from the last increment's change scaled to the new size instead of from the converged state
     extrapolate: bool = True
@@ -82,6 +92,12 @@ class SolverOptions:
     # for (materials' check_stability), since the thesis foam and tissue sets fail at large strains.
     stability_strain_range: tuple[float, float] | None = (-0.1, 0.1)
     stability_volume_range: tuple[float, float] = (0.8, 1.2)
+
+    def __post_init__(self):
+        if self.technique not in TECHNIQUES:
+            raise ValueError(f"SolverOptions.technique must be one of {TECHNIQUES}, got {self.technique!r}")
+        if self.reform_kernel < 1:
+            raise ValueError(f"SolverOptions.reform_kernel must be >= 1, got {self.reform_kernel}")
 
 
 @dataclass
@@ -457,39 +473,63 @@ def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt,
     rhs = R[free] - part.K_fc_dot(K, du_c)
     u = u_conv.copy()
     u[dofs_c] = uc_target
+    qn = opt.technique == "quasi-newton"
     if u_pred is not None and len(free):
         up = u_pred.copy()
         up[dofs_c] = uc_target
         try:
-            f_p, K_p = system(up, tangent=True)
+            # quasi-Newton: the guess's residual alone decides; its tangent only if it is taken
+            f_p, K_p = system(up, tangent=not qn)
         except InvertedElementsError:
             f_p = None
         if f_p is not None and np.abs((f_ext - f_p)[free]).max() < np.abs(rhs).max():
-            u, f_int, K, du_c = up, f_p, K_p, np.zeros(len(dofs_c))
+            u, f_int, K, du_c = up, f_p, (system(up, tangent=True)[1] if qn else K_p), np.zeros(len(dofs_c))
             R = f_ext - f_int
             rhs = R[free]
     prev_r = np.inf
     grow = 0
     refusals = 0
+    updates: list[tuple[np.ndarray, np.ndarray, float]] = []  # BFGS pairs (du, dR, 1 / du.dR) since the kernel
+    reform = fresh = False
     for it in range(1, opt.max_iterations + 1):
         rec.iterations = it
         try:
-            delta = lin.solve(part.K_ff(K), rhs, symmetric=K[2])
+            if reform:
+                f_int, K = system(u, tangent=True)
+                updates.clear()
+            fresh = it == 1 or reform or not qn  # this iteration's direction comes from a new tangent
+            delta = lin.solve(part.K_ff(K), rhs, symmetric=K[2]) if fresh else _bfgs_direction(lin, updates, rhs)
         except LinearSolverError as exc:
             rec.reason = str(exc)
             return u_conv, False, None
+        except InvertedElementsError as exc:  # pragma: no cover - u was evaluated before
+            rec.reason = f"iteration {it}: {exc}"
+            return u_conv, False, None
+        reform = False
         step_u = u.copy()
         try:
             # the first iteration of an increment with prescribed motion starts from a state whose
             # residual is not known (the prescribed DOFs just moved); without it, it is R at u_conv
             searchable = it > 1 or not np.any(du_c)
-            s, f_int, K = _line_search(system, step_u, delta, free, f_ext, opt, R[free] if searchable else None)
+            s, f_int, K_new = _line_search(system, step_u, delta, free, f_ext, opt, R[free] if searchable else None,
+                                           tangent=not qn)
         except InvertedElementsError as exc:
             rec.reason = f"iteration {it}: {exc}"
             return u_conv, False, None
+        K = K if qn else K_new
         u = step_u
         u[free] += s * delta
+        R_before = R[free] if searchable else None
         R = f_ext - f_int
+        if qn:
+            if R_before is not None:
+                du, dR = s * delta, R_before - R[free]  # the secant K du = dR the BFGS update satisfies
+                curvature = float(du @ dR)
+                if curvature > 1e-12 * float(np.linalg.norm(du) * np.linalg.norm(dR)):
+                    updates.append((du, dR, 1.0 / curvature))
+                else:  # not a descent pair (a contact opening, an unstable state): start afresh
+                    reform = True
+            reform |= len(updates) >= opt.reform_kernel
         a_R = np.abs(R[free])
         worst = int(np.argmax(a_R)) if len(free) else -1
         r_max = float(a_R[worst]) if len(free) else 0.0
@@ -540,7 +580,9 @@ def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt,
         # residuals of 0.045-0.13 N, ~10 x the tolerance, rise twice and cut the increment back)
         changed = system.hook("status_changes")
         system.hook("end_iteration")
-        if not changed:
+        if qn and not fresh and r_max > rec.residuals[-2]:
+            reform = True  # the updated kernel no longer leads downhill: a new tangent, not divergence
+        elif not changed:
             grow = grow + 1 if r_max > prev_r else 0
             prev_r = r_max
         if grow >= opt.divergence_checks and it >= 4:
@@ -550,6 +592,23 @@ def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt,
     rec.reason = (f"no convergence in {opt.max_iterations} iterations (residual {rec.residuals[-1]:.3g} N); "
                   f"{_where_residual(system, rec)}")
     return u_conv, False, None
+
+
+def _bfgs_direction(lin, updates, r: np.ndarray) -> np.ndarray:
+    """H r for the BFGS inverse H built on the factorised kernel K0 from the pairs (du, dR, rho):
+    the two-loop recursion (Nocedal & Wright, Alg. 7.4) with H0 = K0^-1, one back-substitution.
+    H satisfies every pair's secant condition H dR = du and equals what the Matthies-Strang product
+    form (FEBio's BFGS) would give."""
+    q = r.copy()
+    alphas = []
+    for du, dR, rho in reversed(updates):
+        a = rho * float(du @ q)
+        alphas.append(a)
+        q -= a * dR
+    x = lin.resolve(q)
+    for (du, dR, rho), a in zip(updates, reversed(alphas)):
+        x += (a - rho * float(dR @ x)) * du
+    return x
 
 
 def _where_residual(system, rec: IncrementRecord) -> str:
@@ -573,16 +632,16 @@ def _where_residual(system, rec: IncrementRecord) -> str:
             f"in {int(counts.max())} of {len(nodes)} iterations")
 
 
-def _line_search(system, u, delta, free, f_ext, opt, R0_free):
+def _line_search(system, u, delta, free, f_ext, opt, R0_free, tangent: bool = True):
     """Energy line search along delta: find s in (0, 1] with |delta . R(u + s delta)| small.
 
-    Returns (s, f_int, K) at the accepted point. Inverted trial states are halved away; if even
-    s = 1/16 inverts elements, InvertedElementsError propagates (-> cutback).
+    Returns (s, f_int, K) at the accepted point (K None without ``tangent``). Inverted trial states
+    are halved away; if even s = 1/16 inverts elements, InvertedElementsError propagates (-> cutback).
     """
     def evaluate(s):
         ut = u.copy()
         ut[free] += s * delta
-        return system(ut, tangent=True)
+        return system(ut, tangent=tangent)
 
     s = 1.0
     for _ in range(5):
