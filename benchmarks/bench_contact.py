@@ -2,6 +2,7 @@
 pad, footfe vs CalculiX 2.20 on the identical deck, in one run.
 
     python benchmarks/bench_contact.py [--scale 1.0] [--no-ccx] [--press 1.5] [--slide 0.5] [--small-sliding]
+                                       [--technique "full newton" | quasi-newton]
 
 scale 1.0 gives 37,824 C3D4 tets (block 20 x 20 x 10 mm in 20 x 20 x 10 cells, pad 40 x 40 x 6.8 mm
 in 24 x 24 x 4 cells), scale 1.3 48,168. Node-to-surface LINEAR contact, mu = 0.5,
@@ -104,13 +105,15 @@ def main() -> None:
     ap.add_argument("--small-sliding", action="store_true",
                     help="SMALL SLIDING pair (master facets found once; the slide is under a pad cell): the "
                          "option with which CalculiX finishes the hyperfoam deck")
+    ap.add_argument("--technique", choices=["full newton", "quasi-newton"], default="full newton",
+                    help="footfe's Newton technique (SolverOptions.technique)")
     a = ap.parse_args()
     model = build(a.scale, a.press, a.slide, pad=a.pad, small_sliding=a.small_sliding)
     n_tets = sum(len(b.elements) for b in model.solid_blocks)
     print(f"model: {n_tets} C3D4 tets, {model.n_dof} DOF, {len(model.surfaces['SOLE'].triangles)} slave facets")
     t0 = time.perf_counter()
     recs = []
-    sol = solve(model, SolverOptions(), on_increment=recs.append)
+    sol = solve(model, SolverOptions(technique=a.technique), on_increment=recs.append)
     wall = time.perf_counter() - t0
     top = model.node_sets["TOP"]
     Fz, Fx = -float(sol.reactions[top, 2].sum()), -float(sol.reactions[top, 0].sum())

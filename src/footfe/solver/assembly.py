@@ -152,10 +152,12 @@ class Assembler:
             p = inverse[start : start + m * k * k].reshape(m, k, 1, k, 1)
             start += m * k * k
             a = pa[p]
-            i = np.arange(3).reshape(1, 1, 3, 1, 1)
-            kk = np.arange(3).reshape(1, 1, 1, 1, 3)
-            pos = 9 * first[a] + 3 * i * deg[a] + 3 * rank[p] + kk  # (m, k, 3, k, 3) = element entry order
-            d.scatter = pos.reshape(-1).astype(idx_t)
+            i = np.arange(3, dtype=idx_t).reshape(1, 1, 3, 1, 1)
+            kk = np.arange(3, dtype=idx_t).reshape(1, 1, 1, 1, 3)
+            # small terms first, in the index type: only the last sum is element-entry sized
+            base = (9 * first[a] + 3 * rank[p]).astype(idx_t)  # (m, k, 1, k, 1)
+            pos = (base + (3 * deg[a]).astype(idx_t) * i) + kk  # (m, k, 3, k, 3) = element entry order
+            d.scatter = pos.reshape(-1)
 
     def matrix(self, data: np.ndarray) -> sp.csr_matrix:
         return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.n_dof, self.n_dof))

@@ -209,14 +209,48 @@ class _Partition:
         self.fc_rows = newpos[row[self.idx_fc]]
         self.fc_cols = newpos_c[col[self.idx_fc]]
         self.nf, self.nc = nf, len(self.fixed_dofs)
+        self.newpos = newpos
+        # K_ff's pattern: the elements' plus every contact coupling seen so far in this step, as
+        # sorted CSC keys col * nf + row; entries of contacts that opened stay as stored zeros
+        ff_cols = np.repeat(np.arange(nf, dtype=np.int64), np.diff(self.ff_indptr))
+        self._base_keys = ff_cols * nf + self.ff_indices
+        self._union(self._base_keys)
+
+    def _union(self, keys: np.ndarray) -> None:
+        nf = self.nf
+        self.keys = keys
+        self.indptr = np.zeros(nf + 1, np.int64)
+        np.cumsum(np.bincount(keys // nf, minlength=nf), out=self.indptr[1:])
+        self.indices = (keys % nf).astype(np.int32)
+        self.base_pos = np.searchsorted(keys, self._base_keys)
 
     def K_ff(self, Ks) -> sp.csc_matrix:
+        """The free-free block, on a pattern that only grows within a step: a contact point that
+        closes or opens changes the values, not the pattern, so the linear solver's symbolic
+        analysis (PARDISO: 0.1-0.2 s on the 26k-DOF contact benchmark, in 12 of its iterations
+        before) is redone only when a new coupling appears."""
         K, extra, _ = Ks
         # K is symmetric, so its CSR arrays read as CSC are the same matrix (no transpose needed)
-        Kff = sp.csc_matrix((K.data[self.idx_ff], self.ff_indices, self.ff_indptr), shape=(self.nf, self.nf))
-        if extra is not None:
-            Kff = Kff + extra[self.free_dofs][:, self.free_dofs].tocsc()
-        return Kff
+        base = K.data[self.idx_ff]
+        if extra is None:
+            if len(self.keys) == len(self._base_keys):
+                return sp.csc_matrix((base, self.ff_indices, self.ff_indptr), shape=(self.nf, self.nf))
+            data = np.zeros(len(self.keys))
+            data[self.base_pos] = base
+            return sp.csc_matrix((data, self.indices, self.indptr), shape=(self.nf, self.nf))
+        E = extra.tocoo()
+        r, c = self.newpos[E.row], self.newpos[E.col]
+        keep = (r >= 0) & (c >= 0)
+        ekeys = c[keep] * self.nf + r[keep]
+        pos = np.searchsorted(self.keys, ekeys)
+        found = pos < len(self.keys)
+        found[found] = self.keys[pos[found]] == ekeys[found]
+        if not found.all():
+            self._union(np.union1d(self.keys, ekeys[~found]))
+            pos = np.searchsorted(self.keys, ekeys)
+        data = np.bincount(pos, weights=E.data[keep], minlength=len(self.keys))
+        data[self.base_pos] += base
+        return sp.csc_matrix((data, self.indices, self.indptr), shape=(self.nf, self.nf))
 
     def K_fc_dot(self, Ks, du_c: np.ndarray) -> np.ndarray:
         K, extra, _ = Ks
