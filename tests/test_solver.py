@@ -415,3 +415,38 @@ def test_quasi_newton_reaches_the_full_newton_solution_with_fewer_factorisations
 def test_an_unknown_newton_technique_is_refused_with_the_allowed_ones():
     with pytest.raises(ValueError, match="quasi-newton"):
         SolverOptions(technique="bfgs")
+
+
+def test_free_block_keeps_its_pattern_when_contact_couplings_vanish_and_grows_for_new_ones():
+    """_Partition.K_ff: the values are K_ff + E_ff exactly; a coupling that disappears (a contact
+    that opened) stays as a stored zero, so the solver sees the same pattern and keeps its
+    symbolic analysis; a new coupling extends the pattern."""
+    import scipy.sparse as sp
+
+    from footfe.solver.assembly import Assembler
+    from footfe.solver.newton import _Partition
+
+    nodes, tets, mat = _cube(cells=2)
+    model = Model(nodes, [SolidBlock("c", tets, mat)])
+    asm = Assembler(model)
+    _, K, _ = asm.assemble(np.zeros(model.n_dof))
+    fixed = np.arange(9)
+    part = _Partition(asm, fixed)
+    n = model.n_dof
+    free = part.free_dofs
+
+    def coupling(pairs, value):
+        r, c = np.array(pairs).T
+        E = sp.coo_matrix((np.full(len(r), value), (r, c)), shape=(n, n))
+        return (E + E.T).tocsr()
+
+    far = [(10, n - 1), (11, n - 2), (3, n - 3)]  # DOF 3 is prescribed: its coupling is not in K_ff
+    results = []
+    for E in (coupling(far, 2.0), coupling(far[:1], 5.0), None, coupling([(12, n - 5)], 1.0)):
+        Kff = part.K_ff((K, E, True))
+        dense = K.toarray() + (E.toarray() if E is not None else 0.0)
+        assert np.allclose(Kff.toarray(), dense[np.ix_(free, free)], rtol=0, atol=1e-12)
+        results.append(Kff)
+    same = [np.array_equal(results[0].indices, r.indices) and np.array_equal(results[0].indptr, r.indptr) for r in results[1:3]]
+    assert same == [True, True]
+    assert results[3].nnz == results[0].nnz + 2  # one new symmetric coupling
