@@ -172,7 +172,9 @@ class Assembler:
         out_j[sl] = J
         if np.any(J <= 0):
             return
-        Ft = F.transpose(0, 2, 1)
+        # matmul takes a slow path for transposed views of 3x3 stacks (354 us against 57 us per
+        # 2048 elements): the transposes are copied once
+        Ft = np.ascontiguousarray(F.transpose(0, 2, 1))
         C = np.matmul(Ft, F)
         if tangent:
             S, D = d.material.stress_tangent(C)
@@ -191,7 +193,7 @@ class Assembler:
         B = strain_displacement(F, dN)
         K = out_k[sl]
         np.matmul(B.transpose(0, 2, 1), np.matmul(D * V[:, None, None], B), out=K)
-        geo = np.matmul(dN, np.matmul(VS, dN.transpose(0, 2, 1)))  # V dN_a . S . dN_b, (m, 4, 4)
+        geo = np.matmul(dN, np.matmul(VS, np.ascontiguousarray(dN.transpose(0, 2, 1))))  # V dN_a . S . dN_b, (m, 4, 4)
         K4 = K.reshape(m, 4, 3, 4, 3)
         for i in range(3):
             K4[:, :, i, :, i] += geo
