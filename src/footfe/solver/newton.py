@@ -246,7 +246,11 @@ class _Partition:
         found = pos < len(self.keys)
         found[found] = self.keys[pos[found]] == ekeys[found]
         if not found.all():
-            self._union(np.union1d(self.keys, ekeys[~found]))
+            # a sorted merge: np.union1d / np.unique take NumPy 2.4's hash path, 3-5 s for the
+            # foot's 3M keys (measured: 42 s of a 126 s solve) against 40 ms for sort + insert
+            add = np.sort(ekeys[~found])
+            add = add[np.concatenate(([True], add[1:] != add[:-1]))]
+            self._union(np.insert(self.keys, np.searchsorted(self.keys, add), add))
             pos = np.searchsorted(self.keys, ekeys)
         data = np.bincount(pos, weights=E.data[keep], minlength=len(self.keys))
         data[self.base_pos] += base
