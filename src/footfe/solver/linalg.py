@@ -79,12 +79,13 @@ class _Pardiso:
         if mtype == 2:
             # MKL's defaults (iparm(1) = 0) add two iterative-refinement steps to every solve, each a
             # further back-substitution: a Cholesky factor needs none (no perturbed pivots: a zero
-            # pivot is error -4). Set explicitly: METIS ordering, no refinement, report fill and
-            # flops. The refinement-free solve takes half the time (0.019 s against 0.044 s on the
-            # 26k-DOF contact tangent, 1e-14 relative residual).
+            # pivot is error -4). Set explicitly: METIS ordering, no refinement, the symmetric
+            # default perturbation (1e-8), fill and flops reported. The refinement-free solve takes
+            # half the time (0.019 s against 0.044 s on the 26k-DOF contact tangent, 1e-14 relative
+            # residual).
             it = self.solver.iparm
             it[:] = 0
-            it[0], it[1], it[7], it[17], it[18] = 1, 2, 0, -1, -1
+            it[0], it[1], it[7], it[9], it[17], it[18] = 1, 2, 0, 8, -1, -1
         self.key: tuple | None = None
         self.factored: sp.csr_matrix | None = None  # the matrix of the last factorisation
         self._upper: tuple | None = None  # (pattern key of K, kept entries, indices, indptr)
