@@ -442,7 +442,8 @@ def test_free_block_keeps_its_pattern_when_contact_couplings_vanish_and_grows_fo
 
     far = [(10, n - 1), (11, n - 2), (3, n - 3)]  # DOF 3 is prescribed: its coupling is not in K_ff
     results = []
-    for E in (coupling(far, 2.0), coupling(far[:1], 5.0), None, coupling([(12, n - 5)], 1.0)):
+    for E in (coupling(far, 2.0), coupling(far[:1], 5.0), None, coupling([(12, n - 5)], 1.0),
+              coupling([(13, n - 6), (20, n - 7), (10, n - 1)], 3.0)):
         Kff = part.K_ff((K, E, True))
         dense = K.toarray() + (E.toarray() if E is not None else 0.0)
         assert np.allclose(Kff.toarray(), dense[np.ix_(free, free)], rtol=0, atol=1e-12)
@@ -450,3 +451,9 @@ def test_free_block_keeps_its_pattern_when_contact_couplings_vanish_and_grows_fo
     same = [np.array_equal(results[0].indices, r.indices) and np.array_equal(results[0].indptr, r.indptr) for r in results[1:3]]
     assert same == [True, True]
     assert results[3].nnz == results[0].nnz + 2  # one new symmetric coupling
+    assert results[4].nnz == results[3].nnz + 4  # two more (the third was seen before)
+    # the pattern grown in place equals one built from its keys at once
+    keys, indptr, indices, base_pos = part.keys, part.indptr, part.indices, part.base_pos
+    part._union(keys)
+    assert np.array_equal(indptr, part.indptr) and np.array_equal(indices, part.indices)
+    assert np.array_equal(base_pos, part.base_pos)

@@ -224,6 +224,17 @@ class _Partition:
         self.indices = (keys % nf).astype(np.int32)
         self.base_pos = np.searchsorted(keys, self._base_keys)
 
+    def _insert(self, add: np.ndarray) -> None:
+        """Add sorted keys absent from the pattern, updating its arrays in place of rebuilding them
+        (the foot's pattern grows in about half its iterations: 0.155 s a rebuild of 3M keys)."""
+        at = np.searchsorted(self.keys, add)
+        shift = np.cumsum(np.bincount(at, minlength=len(self.keys) + 1))[:-1]  # added keys before each old one
+        self.base_pos = self.base_pos + shift[self.base_pos]
+        self.keys = np.insert(self.keys, at, add)
+        self.indices = np.insert(self.indices, at, (add % self.nf).astype(np.int32))
+        self.indptr = self.indptr.copy()
+        self.indptr[1:] += np.cumsum(np.bincount(add // self.nf, minlength=self.nf))
+
     def K_ff(self, Ks) -> sp.csc_matrix:
         """The free-free block, on a pattern that only grows within a step: a contact point that
         closes or opens changes the values, not the pattern, so the linear solver's symbolic
@@ -249,8 +260,7 @@ class _Partition:
             # a sorted merge: np.union1d / np.unique take NumPy 2.4's hash path, 3-5 s for the
             # foot's 3M keys (measured: 42 s of a 126 s solve) against 40 ms for sort + insert
             add = np.sort(ekeys[~found])
-            add = add[np.concatenate(([True], add[1:] != add[:-1]))]
-            self._union(np.insert(self.keys, np.searchsorted(self.keys, add), add))
+            self._insert(add[np.concatenate(([True], add[1:] != add[:-1]))])
             pos = np.searchsorted(self.keys, ekeys)
         data = np.bincount(pos, weights=E.data[keep], minlength=len(self.keys))
         data[self.base_pos] += base
