@@ -99,6 +99,8 @@ def test_write_read_round_trip_solves_identically(tmp_path):
         ("*BOUNDARY\n99, 1, 1\n", "unknown node label"),
         ("*BOUNDARY\n4, 1, 1, 0.1\n*BOUNDARY\n4, 1, 1, 0.2\n", "over-constrained"),
         ("*BOUNDARY\n4, 4, 6\n", "DOFs 1-3 only"),
+        ("*SOLUTION TECHNIQUE, TYPE=SEPARATED\n", "TYPE=SEPARATED is not supported"),
+        ("*SOLUTION TECHNIQUE, TYPE=QUASI-NEWTON, REFORM KERNEL=0\n", "REFORM KERNEL must be >= 1"),
     ],
 )
 def test_bad_step_content_is_named(bad, match):
@@ -133,3 +135,35 @@ def test_cli_solve_writes_results(tmp_path):
     # an existing results folder is not overwritten silently
     r2 = CliRunner().invoke(app, ["solve", str(deck), "-o", str(out)])
     assert r2.exit_code != 0 and "--overwrite" in r2.output
+
+
+def test_solution_technique_is_read_per_step_written_for_abaqus_and_solved_with(tmp_path, monkeypatch):
+    """*SOLUTION TECHNIQUE, TYPE=QUASI-NEWTON, REFORM KERNEL=4 in step 1 only: step 1 is solved by
+    quasi-Newton (fewer factorisations), step 2 by the solver's default; the ABAQUS deck written
+    keeps it, the CalculiX one (which has no such keyword) does not."""
+    from footfe.solver import linalg
+
+    deck = DECK.replace("*NODE PRINT, NSET=NALL\nU\n", "*SOLUTION TECHNIQUE, TYPE=QUASI-NEWTON, REFORM KERNEL=4\n")
+    m = parse_inp(deck)
+    s1, s2 = m.steps
+    assert (s1.technique, s1.reform_kernel) == ("quasi-newton", 4) and (s2.technique, s2.reform_kernel) == (None, None)
+    abaqus = write_inp(m, tmp_path / "a.inp").read_text()
+    assert "*SOLUTION TECHNIQUE, TYPE=QUASI-NEWTON, REFORM KERNEL=4" in abaqus
+    assert parse_inp(abaqus).steps[0].technique == "quasi-newton"
+    assert "SOLUTION TECHNIQUE" not in write_inp(m, tmp_path / "c.inp", dialect="calculix").read_text()
+    # solved with it: an Ogden cube compressed to stretch 0.6 in four increments
+    cube = write_inp(cases.uniaxial_model(cases.plantar_tissue(), [0.6], cells=3), tmp_path / "cube.inp").read_text()
+    lines = cube.splitlines()
+    at = next(k for k, line in enumerate(lines) if line.startswith("*STATIC")) + 2
+    qn = parse_inp("\n".join(lines[:at] + ["*SOLUTION TECHNIQUE, TYPE=QUASI-NEWTON"] + lines[at:]))
+    assert qn.steps[0].technique == "quasi-newton" and qn.steps[0].reform_kernel is None
+    counts = []
+    real = linalg.LinearSolver.solve
+    monkeypatch.setattr(linalg.LinearSolver, "solve", lambda self, K, b, symmetric=True: (counts.append(1), real(self, K, b, symmetric))[1])
+    recs = []
+    sol = solve(qn, on_increment=recs.append)
+    n_qn = len(counts)
+    plain = solve(parse_inp(cube))
+    assert sol.converged and plain.converged
+    assert np.allclose(sol.u, plain.u, rtol=0, atol=1e-4 * np.abs(plain.u).max())
+    assert n_qn < sum(r.iterations for r in recs), (n_qn, [r.iterations for r in recs])

@@ -50,7 +50,8 @@ def solve(
     deck: Path = typer.Argument(..., help="ABAQUS/CalculiX input deck (.inp) of the supported subset"),
     out: Path = typer.Option(None, "-o", "--out", help="results folder (default: DECK name without .inp)"),
     backend: str = typer.Option("auto", help="linear solver: auto, pardiso, cholmod or superlu"),
-    technique: str = typer.Option("full newton", help="'full newton' or 'quasi-newton' (BFGS, FEBio's default)"),
+    technique: str = typer.Option("full newton", help="'full newton' or 'quasi-newton' (BFGS, FEBio's default); "
+                                  "a step's *SOLUTION TECHNIQUE overrides it"),
     overwrite: bool = typer.Option(False, help="replace an existing results folder"),
 ) -> None:
     """Solve DECK.inp and write results.vtu, nodal.csv, elements.csv and summary.json into DIR

@@ -4,7 +4,8 @@ Supported keywords: *HEADING, *NODE, *ELEMENT (TYPE=C3D4 | T3D2), *NSET / *ELSET
 *SURFACE (TYPE=ELEMENT with faces S1..S4, TYPE=NODE), *MATERIAL with *ELASTIC,
 *HYPERELASTIC, OGDEN / *HYPERFOAM / *NO COMPRESSION, *SOLID SECTION (truss area on the data line),
 *BOUNDARY (fixed, and prescribed values in steps; OP=MOD / OP=NEW), *CLOAD (OP=MOD / OP=NEW),
-*STEP (NLGEOM, INC), *STATIC, *END STEP; contact: *CONTACT PAIR, *SURFACE INTERACTION,
+*STEP (NLGEOM, INC), *STATIC, *SOLUTION TECHNIQUE (TYPE=FULL NEWTON / QUASI-NEWTON, REFORM KERNEL;
+not written for CalculiX, which has no such keyword), *END STEP; contact: *CONTACT PAIR, *SURFACE INTERACTION,
 *SURFACE BEHAVIOR (PRESSURE-OVERCLOSURE=HARD/LINEAR/TABULAR/EXPONENTIAL, and footfe's FOUNDATION),
 *FRICTION (see the contact section at the end of this file). Output requests (*NODE PRINT, *EL PRINT, *NODE FILE,
 *EL FILE, *OUTPUT, *NODE OUTPUT, *ELEMENT OUTPUT) are accepted and ignored: footfe always writes
@@ -440,6 +441,7 @@ def _read_history(blocks, i, deck, parts):
         max_inc = int(opts.get("INC", 100))
         name = opts.get("NAME", f"Step-{len(steps) + 1}")
         incr = Incrementation(max_increments=max_inc)
+        technique, reform = None, None
         seen: dict[int, float] = {}
         i += 1
         ended = False
@@ -458,6 +460,18 @@ def _read_history(blocks, i, deck, parts):
                     incr = Incrementation(initial, period, minimum, maximum, max_inc)
                 except ModelError as exc:
                     raise InpError(f"{where}: {exc}") from exc
+            elif b.keyword == "SOLUTION TECHNIQUE":
+                kind = " ".join(b.options.get("TYPE", "FULL NEWTON").upper().split())
+                if kind not in ("FULL NEWTON", "QUASI-NEWTON"):
+                    raise InpError(f"{where}: TYPE={kind} is not supported; footfe has TYPE=FULL NEWTON and TYPE=QUASI-NEWTON")
+                technique = kind.lower()
+                if "REFORM KERNEL" in b.options:
+                    try:
+                        reform = int(b.options["REFORM KERNEL"])
+                    except ValueError:
+                        raise InpError(f"{where}: REFORM KERNEL={b.options['REFORM KERNEL']!r} is not an integer") from None
+                    if reform < 1:
+                        raise InpError(f"{where}: REFORM KERNEL must be >= 1, got {reform}")
             elif b.keyword == "BOUNDARY":
                 apply_boundary(b, True, seen)
             elif b.keyword == "CLOAD":
@@ -477,7 +491,7 @@ def _read_history(blocks, i, deck, parts):
         bc = Boundary(g // 3, g % 3, np.fromiter(active_bc.values(), float, len(active_bc)))
         gl = np.fromiter(active_load.keys(), np.int64, len(active_load))
         loads = NodalLoads(gl, np.fromiter(active_load.values(), float, len(active_load)))
-        steps.append(Step(name, bc, loads, incr, nlgeom))
+        steps.append(Step(name, bc, loads, incr, nlgeom, technique, reform))
     if not steps:
         raise InpError(f"{deck.source}: the deck has no *STEP; nothing to solve")
     return steps, i
@@ -529,6 +543,9 @@ def write_inp(model: Model, path: str | Path, dialect: str = "abaqus", node_prin
         inc = st.incrementation
         out.append(f"*STEP, NLGEOM={'YES' if st.nlgeom else 'NO'}, INC={inc.max_increments}")
         out += ["*STATIC", f"{inc.initial:.6g}, {inc.period:.6g}, {inc.minimum:.6g}, {inc.maximum:.6g}"]
+        if st.technique is not None and dialect != "calculix":  # CalculiX has no *SOLUTION TECHNIQUE
+            out.append(f"*SOLUTION TECHNIQUE, TYPE={st.technique.upper()}"
+                       + (f", REFORM KERNEL={st.reform_kernel}" if st.reform_kernel is not None else ""))
         bc = dict(zip(st.boundary.global_dofs.tolist(), st.boundary.values.tolist()))
         out.append("*BOUNDARY, OP=NEW" if set(prev_bc) - set(bc) else "*BOUNDARY")
         out += [f"{lab[g // 3]}, {g % 3 + 1}, {g % 3 + 1}, {v:.12g}" for g, v in bc.items()]

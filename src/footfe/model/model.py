@@ -192,6 +192,10 @@ class Step:
     loads: NodalLoads = field(default_factory=NodalLoads.empty)
     incrementation: Incrementation = field(default_factory=Incrementation)
     nlgeom: bool = True
+    #: ABAQUS's *SOLUTION TECHNIQUE for this step ("full newton" / "quasi-newton", REFORM KERNEL);
+    #: None: the solver's options decide
+    technique: str | None = None
+    reform_kernel: int | None = None
 
 
 @dataclass(frozen=True, eq=False)

@@ -23,7 +23,7 @@ its first (``stall_increments``) stops with a report rather than crawl.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import numpy as np
@@ -274,6 +274,14 @@ class _Partition:
         return out
 
 
+def _step_options(options: SolverOptions, step: Step) -> SolverOptions:
+    """The solver's options with the step's own *SOLUTION TECHNIQUE, if it has one."""
+    if step.technique is None and step.reform_kernel is None:
+        return options
+    return replace(options, technique=step.technique or options.technique,
+                   reform_kernel=step.reform_kernel or options.reform_kernel)
+
+
 def _summed(mats: list) -> sp.csr_matrix:
     """Sum of sparse matrices with different patterns in one COO -> CSR pass (a chain of ``+``
     costs O(n_rows) per term, which dominates for 20 small contact-pair matrices)."""
@@ -345,7 +353,7 @@ class NewtonSolver:
 
     def run_step(self, step: Step) -> StepSummary:
         """Solve one step from the current state; on failure the state stays at the last converged increment."""
-        opt, system, n = self.options, self.system, self.model.n_dof
+        opt, system, n = _step_options(self.options, step), self.system, self.model.n_dof
         if opt.check_constraints and step not in self.model.steps:
             check_constraints(self.model, step, self.coupled)
         u, f_int = self.u, self.f_int
@@ -374,7 +382,7 @@ class NewtonSolver:
             rec = IncrementRecord(step.name, summ.increments + 1, t + dt, dt, 0, False)
             flux = np.union1d(dofs_c, np.flatnonzero(f_ext))
             if opt.stabilize is not None and not any(r.converged for r in self.history):
-                u_new, ok, f_new = self._stabilised_increment(part, u, f_ext, dofs_c, uc_target, q_hist, rec, flux)
+                u_new, ok, f_new = self._stabilised_increment(part, u, f_ext, dofs_c, uc_target, q_hist, rec, flux, opt)
             else:
                 u_pred = u + (dt / last[1]) * last[0] if opt.extrapolate and last is not None else None
                 u_new, ok, f_new = _increment(system, self.lin, part, u, f_ext, dofs_c, uc_target, q_hist, opt, rec,
@@ -427,12 +435,12 @@ class NewtonSolver:
         self.summaries.append(summ)
         return summ
 
-    def _stabilised_increment(self, part, u, f_ext, dofs_c, uc_target, q_hist, rec, flux):
+    def _stabilised_increment(self, part, u, f_ext, dofs_c, uc_target, q_hist, rec, flux, opt):
         """The first increment with SolverOptions.stabilize: solved held by springs to its start, then
         again at the same load with the springs released in three decades (a homotopy: the
         mechanism's state can lie far from where the springs held it) and then without them, each
         solve from the last, so the accepted state is an equilibrium. Returns like _increment."""
-        opt, system = self.options, self.system
+        system = self.system
         # one isotropic spring per node (its stiffest direction), so that a node whose own
         # direction is the mechanism's still gets one
         k_node = np.abs(self.asm.assemble(u, tangent=True)[1].diagonal()).reshape(-1, 3).max(axis=1)
