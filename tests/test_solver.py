@@ -454,6 +454,6 @@ def test_free_block_keeps_its_pattern_when_contact_couplings_vanish_and_grows_fo
     assert results[4].nnz == results[3].nnz + 4  # two more (the third was seen before)
     # the pattern grown in place equals one built from its keys at once
     keys, indptr, indices, base_pos = part.keys, part.indptr, part.indices, part.base_pos
-    part._union(keys)
+    part._set_pattern(keys)
     assert np.array_equal(indptr, part.indptr) and np.array_equal(indices, part.indices)
     assert np.array_equal(base_pos, part.base_pos)

@@ -58,10 +58,8 @@ def solve(
     (with contact: contact.csv, contact.json and contact point data in results.vtu)."""
     from footfe.model.inp import read_inp
     from footfe.results.fields import write_results
-    from footfe.solver.newton import SolverOptions
+    from footfe.solver.newton import TECHNIQUES, SolverOptions
     from footfe.solver.newton import solve as run_solve
-
-    from footfe.solver.newton import TECHNIQUES
 
     if technique not in TECHNIQUES:
         _fail(f"--technique {technique!r} is not one of {', '.join(repr(t) for t in TECHNIQUES)}")

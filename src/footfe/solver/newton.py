@@ -214,9 +214,9 @@ class _Partition:
         # sorted CSC keys col * nf + row; entries of contacts that opened stay as stored zeros
         ff_cols = np.repeat(np.arange(nf, dtype=np.int64), np.diff(self.ff_indptr))
         self._base_keys = ff_cols * nf + self.ff_indices
-        self._union(self._base_keys)
+        self._set_pattern(self._base_keys)
 
-    def _union(self, keys: np.ndarray) -> None:
+    def _set_pattern(self, keys: np.ndarray) -> None:
         nf = self.nf
         self.keys = keys
         self.indptr = np.zeros(nf + 1, np.int64)
