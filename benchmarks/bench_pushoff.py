@@ -92,6 +92,12 @@ def main() -> None:
         tot = sum(d.values())
         print(f"  {name:28s} {tot / 1e3:7.2f} N m  {100 * tot / sp['muscles_Nmm']:5.1f} %   "
               + ", ".join(f"{k} {v / 1e3:.2f}" for k, v in d.items() if abs(v) > 1.0))
+    g = sp["ground"]
+    print(f"the ground's {(g['vertical_Nmm'] + g['horizontal_Nmm']) / 1e3:.2f} N m: vertical GRF {g['vertical_N']:.1f} N at "
+          f"{g['lever_mm']:.1f} mm in front of the ankle {g['vertical_Nmm'] / 1e3:.2f} N m, shear "
+          f"{np.linalg.norm(g['horizontal_N']):.1f} N {g['horizontal_Nmm'] / 1e3:.2f} N m")
+    print(f"GRF / TMF bound (the whole muscle moment, {sp['muscles_Nmm'] / max(tmf, 1e-9):.1f} mm per N of TMF, into "
+          f"vertical GRF at that lever): {sp['grf_per_tmf_bound']:.3f}")
     # how the foot gives: each column bone's rotation on its proximal neighbour and how far it moved
     # (the forefoot sliding back while every joint closes is column compression, not arch bending)
     column = ["talus", "calcaneus", "navicular", "cuboid", "medial_cuneiform", "metatarsal1", "metatarsal2",

@@ -65,6 +65,13 @@ def test_run_writes_a_consistent_results_folder(run_dir):
     split = s["ankle_moment_split_Nm"]
     assert split["closure"] <= 0.01 and split["muscles"] > 0
     assert sum(split["parts"]["PAD"].values()) > 0  # the ground takes part of it
+    # the ground's moment is its vertical GRF's (at the centre of pressure's lever) plus its shear's,
+    # and the vertical GRF reached is under the bound where the whole muscle moment went into it
+    g = split["ground"]
+    assert g["vertical_grf"] + g["shear"] == pytest.approx(sum(split["parts"]["PAD"].values()), rel=1e-9)
+    assert g["vertical_grf"] == pytest.approx(s["grf_N"]["vertical"] * g["centre_of_pressure_lever_mm"] / 1e3, rel=1e-3)
+    assert s["grf_N"]["vertical"] / s["tmf_N"] < split["grf_per_tmf_bound"] == pytest.approx(
+        split["muscles"] * 1e3 / (s["tmf_N"] * g["centre_of_pressure_lever_mm"]), rel=1e-9)
     # tension-only members never push
     assert all(t["max_force_N"] >= 0 for t in s["trusses"].values())
     # global equilibrium: muscle forces + support reactions (incl. ground) balance

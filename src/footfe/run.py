@@ -168,8 +168,12 @@ def _moment_split(fm, u, tmf, muscle_scale) -> dict:
     from footfe.results.load_path import ankle_moment_split
 
     sp = ankle_moment_split(fm, u, tmf, muscle_scale)
+    g = sp["ground"]
     return {"muscles": sp["muscles_Nmm"] / 1e3, "closure": sp["closure"],
-            "parts": {k: {g: v / 1e3 for g, v in d.items()} for k, d in sp["parts"].items()}}
+            "parts": {k: {g: v / 1e3 for g, v in d.items()} for k, d in sp["parts"].items()},
+            "ground": {"vertical_grf": g["vertical_Nmm"] / 1e3, "shear": g["horizontal_Nmm"] / 1e3,
+                       "centre_of_pressure_lever_mm": g["lever_mm"]},
+            "grf_per_tmf_bound": sp["grf_per_tmf_bound"]}
 
 
 def case_summary(fm, solver, result, case, cfg: Config, wall: float) -> dict:
@@ -520,6 +524,11 @@ def format_case_table(s: dict) -> str:
         top = sorted(((sum(v.values()), k) for k, v in ms["parts"].items()), reverse=True)[:4]
         lines.append(f"  ankle moment {ms['muscles']:.1f} N m carried by: "
                      + ", ".join(f"{k} {100 * v / ms['muscles']:.0f} %" for v, k in top))
+        if "ground" in ms:  # older summaries lack it
+            gm = ms["ground"]
+            lines.append(f"  ground's moment: vertical GRF {gm['vertical_grf']:.1f} N m at a {gm['centre_of_pressure_lever_mm']:.0f} mm "
+                         f"lever, shear {gm['shear']:.1f} N m; GRF / TMF bound (all of the moment to vertical GRF there) "
+                         f"{ms['grf_per_tmf_bound']:.3f}")
     lines.append("  von Mises (peak / 99th pct, MPa): " + ", ".join(
         f"MT{k[-1]} {v['peak_MPa']:.2f}/{v['p99_MPa']:.2f}" for k, v in s["von_mises_metatarsals"].items()))
     st = s.get("soft_tissue_strain_under_mth") or {}

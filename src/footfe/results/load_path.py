@@ -21,11 +21,43 @@ def _moment(x: np.ndarray, f: np.ndarray, nodes: np.ndarray, point: np.ndarray, 
     return float((np.cross(x[nodes] - point, f[nodes]) @ axis).sum())
 
 
+def ground_moment(x: np.ndarray, f: np.ndarray, point: np.ndarray, axis: np.ndarray, up: np.ndarray) -> dict:
+    """The ground's moment about the axis through ``point`` (sign as in this module: positive resists
+    the muscles), split into the vertical force's part and the horizontal (friction) part.
+
+    ``x`` (n, 3) are the ground nodes' positions and ``f`` (n, 3) the forces the ground applies
+    there. The vertical part is the vertical GRF times ``lever_mm``, the horizontal distance from
+    the axis to its centre of pressure; the horizontal part is the shear force times its height
+    below the axis. A push-off foot pushed forwards by the ground (propulsive shear, as when the
+    forefoot slides back on the pad) resists the muscles through the shear too, so less of their
+    moment is left for the vertical GRF.
+
+    >>> import numpy as np
+    >>> x = np.array([[120.0, 0.0, -70.0]])        # 120 mm in front of the ankle, 70 mm below it
+    >>> g = ground_moment(x, np.array([[10.0, 0.0, 100.0]]), np.zeros(3), np.array([0.0, -1.0, 0.0]), np.array([0.0, 0.0, 1.0]))
+    >>> round(g["vertical_Nmm"]), round(g["horizontal_Nmm"]), round(g["lever_mm"], 6)
+    (12000, 700, 120.0)
+    """
+    up = np.asarray(up, float) / np.linalg.norm(up)
+    f = np.asarray(f, float)
+    fv = np.outer(f @ up, up)
+    r = np.asarray(x, float) - point
+    mv = float((np.cross(r, fv) @ axis).sum())
+    mh = float((np.cross(r, f - fv) @ axis).sum())
+    vertical = float((f @ up).sum())
+    return {"vertical_N": vertical, "horizontal_N": (f - fv).sum(axis=0).tolist(), "vertical_Nmm": mv,
+            "horizontal_Nmm": mh, "lever_mm": mv / vertical if abs(vertical) > 1e-12 else float("nan")}
+
+
 def ankle_moment_split(fm, u: np.ndarray, tmf: float, muscle_scale: dict | None = None,
                        point: np.ndarray | None = None, axis: np.ndarray | None = None) -> dict:
     """Muscle moment and each part's share of it, per support group, at displacement ``u`` under
     total muscle force ``tmf``. Returns {"muscles_Nmm": M, "parts": {name: {support: Nmm}},
-    "closure": relative imbalance (0 at equilibrium)}."""
+    "closure": relative imbalance (0 at equilibrium), "ground": ground_moment(...) of the forces at
+    the ground nodes, "grf_per_tmf_bound": M / (tmf lever)}. The bound is the GRF / TMF the model
+    would reach if the whole muscle moment went into vertical GRF at the centre of pressure it has
+    (no ligament, tissue, joint or friction share): a ratio of the geometry, moment arm over lever,
+    that no stiffening of the foot can raise."""
     from footfe.contact import contributions_for, last_contributions
     from footfe.model.model import Model
     from footfe.solver.assembly import Assembler
@@ -48,11 +80,16 @@ def ankle_moment_split(fm, u: np.ndarray, tmf: float, muscle_scale: dict | None 
     for c in last_contributions(m) or contributions_for(m):
         forces[f"contact {c.pair.name}"] = c.evaluate(u, False)[0]
     parts, total = {}, 0.0
+    f_ground = np.zeros((len(fm.ground_nodes), 3))
     for name, f in forces.items():
+        f_ground += f.reshape(-1, 3)[fm.ground_nodes]
         f3 = f.reshape(-1, 3)
         share = {k: _moment(x, f3, nd, point, axis) for k, nd in supports.items()}
         total += sum(share.values())
         if any(abs(v) > 1e-9 * max(abs(muscles), 1.0) for v in share.values()):
             parts[name] = share
-    return {"muscles_Nmm": muscles, "parts": parts,
-            "closure": abs(total - muscles) / max(abs(muscles), 1e-300)}
+    ground = ground_moment(x[fm.ground_nodes], f_ground, point, axis, lm.frame.superior)
+    lever = ground["lever_mm"]
+    return {"muscles_Nmm": muscles, "parts": parts, "closure": abs(total - muscles) / max(abs(muscles), 1e-300),
+            "ground": ground,
+            "grf_per_tmf_bound": muscles / (tmf * lever) if tmf > 0 and np.isfinite(lever) and lever > 0 else float("nan")}
