@@ -22,6 +22,7 @@ RNG = np.random.default_rng(20240607)
 
 MATS = {
     "plantar_ogden": plantar_tissue(),
+    "plantar_ogden_febio": plantar_tissue(volumetric="febio"),
     "ogden_2term": Ogden((0.05, -0.01), (3.0, -2.0), (1.5, 0.3)),
     "neo_hookean": Ogden.from_poisson((0.5,), (2.0,), 0.45),
     "plastazote": plastazote(),
@@ -236,7 +237,8 @@ def test_non_positive_C_is_reported():
 
 
 # ----------------------------------------------------------------------------------- closed forms
-@pytest.mark.parametrize("name", ["plantar_ogden", "ogden_2term", "neo_hookean", "plastazote", "foam_nu0", "svk_bone"])
+@pytest.mark.parametrize("name", ["plantar_ogden", "plantar_ogden_febio", "ogden_2term", "neo_hookean", "plastazote",
+                                  "foam_nu0", "svk_bone"])
 @pytest.mark.parametrize("lam", [0.35, 0.6, 0.95, 1.05, 1.3])
 def test_uniaxial_closed_form_matches_kernel(name, lam):
     mat = MATS[name]
@@ -251,7 +253,7 @@ def test_uniaxial_closed_form_matches_kernel(name, lam):
     assert lam * S[0, 0] == pytest.approx(P, rel=1e-8)
 
 
-@pytest.mark.parametrize("name", ["neo_hookean", "plantar_ogden", "ogden_2term", "plastazote"])
+@pytest.mark.parametrize("name", ["neo_hookean", "plantar_ogden", "plantar_ogden_febio", "ogden_2term", "plastazote"])
 @pytest.mark.parametrize("gamma", [0.3, 1.0])
 def test_simple_shear_closed_form_matches_kernel(name, gamma):
     mat = MATS[name]
@@ -426,3 +428,28 @@ def test_rounded_tension_only_truss_is_c1_consistent_and_exact_outside_the_band(
     assert np.allclose(fdN, kn, rtol=1e-5, atol=1e-3) and np.allclose(fdW, Nn, rtol=1e-6, atol=1e-6)
     with pytest.raises(MaterialError, match="smoothing"):
         TrussElastic(260.0, smoothing=0.5)
+
+
+def test_febio_volumetric_term_pressure_small_strain_and_errors():
+    """FEBio's U = K/2 ((J^2-1)/2 - ln J): pure dilatation gives the Cauchy pressure K/2 (J - 1/J)
+    (deviatoric part zero) for any J, rising without bound as J -> 0; near J = 1 it is ABAQUS's
+    (J-1)^2/D1 with the same K = 2/D1; it has no ABAQUS keyword."""
+    feb, aba = plantar_tissue(volumetric="febio"), plantar_tissue()
+    K = 2.0 / feb.D[0]
+    for J in (0.05, 0.3, 0.5, 0.9, 1.2, 1.8):
+        s = J ** (1.0 / 3.0)
+        sig = feb.stress(C_from_stretches([[s, s, s]]))[0] / J  # S = J sigma C^-1 = J sigma / s^2 ...
+        sigma = sig[:3] * s ** 2  # ... so the Cauchy stress is S s^2 / J
+        assert sigma == pytest.approx([K / 2 * (J - 1 / J)] * 3, rel=1e-10)
+        assert np.abs(sig[3:]).max() <= 1e-12 * K
+    assert feb.small_strain_moduli() == pytest.approx(aba.small_strain_moduli(), rel=1e-12)
+    C = C_from_stretches([[1 - 2e-5, 1 + 1e-5, 1 - 1e-5]])
+    assert feb.stress(C) == pytest.approx(aba.stress(C), rel=1e-4, abs=1e-12)
+    with pytest.raises(MaterialError, match="no ABAQUS/CalculiX keyword"):
+        feb.abaqus_keyword()
+    with pytest.raises(MaterialError, match="takes D1 only"):
+        Ogden((0.1, 0.01), (2.0, 4.0), (0.5, 0.1), volumetric="febio")
+    with pytest.raises(MaterialError, match="volumetric term 'abacus' unknown"):
+        Ogden((0.1,), (2.0,), (0.5,), volumetric="abacus")
+    m = material_from_dict({"type": "ogden", "mu": [0.0375], "alpha": [5.5], "nu": 0.475, "volumetric": "FEBio"})
+    assert m == feb

@@ -50,6 +50,14 @@ def test_plantar_ogden_passes_over_tissue_range_and_fails_only_below_half_volume
         == pytest.approx(-0.853, abs=TOL)
 
 
+def test_plantar_ogden_with_febio_volumetric_term_is_stable_everywhere():
+    """FEBio's volumetric term keeps the Kirchhoff mean stress rising with J (slope K J^2), so the
+    tissue that ABAQUS's (J-1)^2/D1 makes unstable below half its volume passes every mode."""
+    r = plantar_tissue(volumetric="febio").check_stability(strain_range=(-0.95, 1.0), volume_range=(0.02, 2.0),
+                                                           enforce=False)
+    assert all(v is None for v in r.first_unstable.values()), r.first_unstable
+
+
 def test_known_unstable_sets_raise():
     # St Venant-Kirchhoff softens in compression
     with pytest.raises(MaterialStabilityError, match=r"uniaxial compression at nominal strain -0\.29"):

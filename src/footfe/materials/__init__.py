@@ -32,7 +32,7 @@ MATERIALS = {"ELASTIC": LinearElastic, "OGDEN": Ogden, "HYPERFOAM": Hyperfoam}
 # type -> (required keys, optional keys); exactly one of each tuple in "one_of" must be given
 _SCHEMA = {
     "elastic": {"required": ("E", "nu"), "one_of": ()},
-    "ogden": {"required": ("mu", "alpha"), "one_of": (("D", "nu"),)},
+    "ogden": {"required": ("mu", "alpha"), "one_of": (("D", "nu"),), "optional": ("volumetric",)},
     "hyperfoam": {"required": ("mu", "alpha"), "one_of": (("nu", "beta"),)},
     "truss": {"required": ("E",), "one_of": (), "optional": ("nu", "no_compression", "slack_ratio")},
 }
@@ -49,7 +49,7 @@ def material_from_dict(d: dict):
     """Build a material from a config dict, e.g.
 
     {"type": "elastic", "E": 7300, "nu": 0.3}
-    {"type": "ogden", "mu": [0.0375], "alpha": [5.5], "nu": 0.475}        (or "D": [2.71])
+    {"type": "ogden", "mu": [0.0375], "alpha": [5.5], "nu": 0.475}        (or "D": [2.71]; "volumetric": "febio")
     {"type": "hyperfoam", "mu": [0.467, -0.11], "alpha": [15.5, 3.62], "beta": [0.021, -1.05]}  (or "nu")
     {"type": "truss", "E": 260, "nu": 0.4, "no_compression": true}
 
@@ -92,9 +92,10 @@ def material_from_dict(d: dict):
         return TrussElastic(params["E"], params.get("nu", 0.3), bool(params.get("no_compression", True)),
                             params.get("slack_ratio", 0.0))
     if typ == "ogden":
+        vol = str(params.get("volumetric", "abaqus")).strip().lower()
         if "nu" in params:
-            return Ogden.from_poisson(params["mu"], params["alpha"], params["nu"])
-        return Ogden(params["mu"], params["alpha"], params["D"])
+            return Ogden.from_poisson(params["mu"], params["alpha"], params["nu"], vol)
+        return Ogden(params["mu"], params["alpha"], params["D"], vol)
     if "beta" in params:
         return Hyperfoam.from_beta(params["mu"], params["alpha"], params["beta"])
     return Hyperfoam(params["mu"], params["alpha"], params["nu"])

@@ -5,6 +5,16 @@
 with lb_a = J^(-1/3) lambda_a the deviatoric principal stretches. Initial shear modulus
 mu0 = sum mu_i, initial bulk modulus K0 = 2 / D1. Units MPa.
 
+``volumetric="febio"`` replaces the volumetric sum by FEBio's uncoupled-material term
+
+    U_vol = K0 / 2 ((J^2 - 1) / 2 - ln J),     K0 = 2 / D1,
+
+the same initial bulk modulus, whose Kirchhoff mean stress K0 (J^2 - 1) / 2 rises with J for every J
+(dtau_m / d ln J = K0 J^2 > 0) and whose pressure grows without bound as J -> 0. ABAQUS's
+(J - 1)^2 / D1 loses Drucker stability below J = 0.5 (footfe.materials.stability): tissue pinched
+between two bones or under a toe's tip gets there (two tets at J 0.27-0.33 by TMF 298 N on the
+coarse phantom), and a material with a falling pressure there lets the element collapse.
+
 >>> import numpy as np
 >>> m = Ogden.from_poisson((0.0375,), (5.5,), nu=0.475)
 >>> round(m.D[0], 4)
@@ -26,6 +36,9 @@ from .principal import PrincipalHyperelastic
 #: Default Poisson's ratio of plantar soft tissue when its compressibility is not given (see
 #: Ogden.from_poisson).
 PLANTAR_NU = 0.475
+
+#: Volumetric terms: "abaqus" sum_k (J - 1)^(2k) / D_k (ABAQUS, CalculiX), "febio" K0/2 ((J^2-1)/2 - ln J)
+VOLUMETRIC = ("abaqus", "febio")
 
 
 def _as_tuple(x, name: str) -> tuple[float, ...]:
@@ -79,11 +92,14 @@ class Ogden(PrincipalHyperelastic):
     mu (MPa), alpha (-), D (1/MPa): tuples; D may be shorter than mu (missing D_i = 0, i.e. that
     volumetric term is absent) but D1 must be > 0: D1 = 0 (incompressible) cannot be represented by
     displacement-only tetrahedra. Use ``Ogden.from_poisson`` to derive D1 from a Poisson's ratio.
+    ``volumetric``: "abaqus" (default; what .inp decks mean) or "febio" (see the module docstring;
+    first-order D only).
     """
 
     mu: tuple[float, ...]
     alpha: tuple[float, ...]
     D: tuple[float, ...]
+    volumetric: str = "abaqus"
 
     def __post_init__(self):
         mu = _as_tuple(self.mu, "Ogden mu")
@@ -110,6 +126,10 @@ class Ogden(PrincipalHyperelastic):
             )
         if any(d < 0.0 for d in D):
             raise MaterialError(f"Ogden D_i must be >= 0 (1/MPa), got {D}")
+        if self.volumetric not in VOLUMETRIC:
+            raise MaterialError(f"Ogden volumetric term {self.volumetric!r} unknown; use one of {list(VOLUMETRIC)}")
+        if self.volumetric == "febio" and any(d != 0.0 for d in D[1:]):
+            raise MaterialError(f"Ogden volumetric 'febio' takes D1 only (K0 = 2/D1), got D = {D}")
         D = D + (0.0,) * (n - len(D))
         object.__setattr__(self, "mu", mu)
         object.__setattr__(self, "alpha", alpha)
@@ -117,7 +137,7 @@ class Ogden(PrincipalHyperelastic):
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_poisson(cls, mu, alpha, nu: float = PLANTAR_NU) -> "Ogden":
+    def from_poisson(cls, mu, alpha, nu: float = PLANTAR_NU, volumetric: str = "abaqus") -> "Ogden":
         """Ogden with D1 from an initial Poisson's ratio: K0 = 2 mu0 (1+nu) / (3 (1-2nu)), D1 = 2/K0
         (inverse of nu = (3K0/mu0 - 2) / (6K0/mu0 + 2)).
 
@@ -141,7 +161,7 @@ class Ogden(PrincipalHyperelastic):
         if mu0 <= 0.0:
             raise MaterialError(f"Ogden initial shear modulus sum(mu) = {mu0:g} MPa must be > 0")
         K0 = 2.0 * mu0 * (1.0 + nu) / (3.0 * (1.0 - 2.0 * nu))
-        return cls(mu, alpha, (2.0 / K0,))
+        return cls(mu, alpha, (2.0 / K0,), volumetric)
 
     @classmethod
     def from_abaqus(cls, options: dict, data: list[float]) -> "Ogden":
@@ -167,6 +187,9 @@ class Ogden(PrincipalHyperelastic):
 
     def abaqus_keyword(self) -> tuple[str, list[str]]:
         """('*HYPERELASTIC, OGDEN, N=n', data lines mu1, alpha1, ..., D1..Dn)."""
+        if self.volumetric != "abaqus":
+            raise MaterialError(f"Ogden with the {self.volumetric!r} volumetric term has no ABAQUS/CalculiX keyword "
+                                "(*HYPERELASTIC, OGDEN means (J-1)^2/D1); write the deck with volumetric 'abaqus'")
         n = len(self.mu)
         vals = [v for pair in zip(self.mu, self.alpha) for v in pair] + list(self.D)
         return f"*HYPERELASTIC, OGDEN, N={n}", data_lines(vals)
@@ -195,7 +218,13 @@ class Ogden(PrincipalHyperelastic):
         return lnJ, x
 
     def _vol(self, lnJ, order: int):
-        """U(J), U'(J), U''(J) (each (n,), MPa) of sum_k (J-1)^(2k)/D_k."""
+        """U(J), U'(J), U''(J) (each (n,), MPa) of the volumetric term."""
+        if self.volumetric == "febio":
+            K, J = 2.0 / self.D[0], np.exp(lnJ)
+            # (J^2 - 1)/2 - ln J = (J - 1)^2/2 + (J - 1 - ln J): both parts without cancellation near J = 1
+            Jm1 = np.expm1(lnJ)
+            U = 0.5 * K * (0.5 * Jm1 ** 2 + (Jm1 - lnJ))
+            return U, 0.5 * K * (J - 1.0 / J), 0.5 * K * (1.0 + 1.0 / J ** 2)
         Jm1 = np.expm1(lnJ)
         U = np.zeros_like(lnJ)
         dU = np.zeros_like(lnJ)
@@ -241,6 +270,6 @@ class Ogden(PrincipalHyperelastic):
 
 #: Plantar soft tissue of the reference model (thesis Table 2.2.3): first-order Ogden, mu = 0.0375 MPa,
 #: alpha = 5.5, with nu = 0.475 (assumed, see Ogden.from_poisson).
-def plantar_tissue(nu: float = PLANTAR_NU) -> Ogden:
+def plantar_tissue(nu: float = PLANTAR_NU, volumetric: str = "abaqus") -> Ogden:
     """The reference model's plantar soft tissue: Ogden N=1, mu = 0.0375 MPa, alpha = 5.5, D1 from nu."""
-    return Ogden.from_poisson((0.0375,), (5.5,), nu)
+    return Ogden.from_poisson((0.0375,), (5.5,), nu, volumetric)

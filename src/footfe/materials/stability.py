@@ -36,7 +36,9 @@ Findings for the reference model (asserted in tests/test_materials_stability.py;
   loses that much volume in strong compression: uniaxial compression fails at -0.79 (J = 0.52 there),
   planar at -0.64, equibiaxial at -0.40, volumetric at J = 0.5; tension is stable everywhere. Over the
   tissue's range -0.6..+1.0 uniaxial / planar it passes; nu = 0.49 moves the limits to -0.85 / -0.69
-  / -0.45.
+  / -0.45. With FEBio's volumetric term K0/2 ((J^2-1)/2 - ln J) instead (``volumetric="febio"``, the
+  same K0) the Kirchhoff mean stress rises with J everywhere (slope K0 J^2): every mode passes down to
+  -0.95 and J = 0.02.
 
 >>> from footfe.materials.ogden import plantar_tissue
 >>> r = drucker_check(plantar_tissue(), enforce=False)

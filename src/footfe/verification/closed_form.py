@@ -28,12 +28,16 @@ from footfe.errors import MaterialError
 
 
 # ------------------------------------------------------------------------------ principal nominal stress
-def ogden_nominal(mu, alpha, D, l1: float, l2: float, l3: float) -> tuple[float, float, float]:
+def ogden_nominal(mu, alpha, D, l1: float, l2: float, l3: float, volumetric: str = "abaqus") -> tuple[float, float, float]:
     """Principal nominal (PK1) stresses dW/dlambda_a (MPa) of the ABAQUS compressible Ogden energy
-    sum 2mu/alpha^2 (lb1^a + lb2^a + lb3^a - 3) + sum (J-1)^(2k)/D_k at principal stretches l1, l2, l3."""
+    sum 2mu/alpha^2 (lb1^a + lb2^a + lb3^a - 3) + sum (J-1)^(2k)/D_k at principal stretches l1, l2, l3;
+    ``volumetric="febio"``: the volumetric part is K/2 ((J^2-1)/2 - ln J), K = 2/D1, so U' = K/2 (J - 1/J)."""
     lam = (l1, l2, l3)
     J = l1 * l2 * l3
-    dU = sum(2 * k * (J - 1.0) ** (2 * k - 1) / Dk for k, Dk in enumerate(D, start=1) if Dk != 0.0)
+    if volumetric == "febio":
+        dU = (1.0 / D[0]) * (J - 1.0 / J)
+    else:
+        dU = sum(2 * k * (J - 1.0) ** (2 * k - 1) / Dk for k, Dk in enumerate(D, start=1) if Dk != 0.0)
     out = []
     for a in range(3):
         dev = 0.0
@@ -73,7 +77,7 @@ def principal_nominal(material, l1: float, l2: float, l3: float) -> tuple[float,
     """Principal nominal stresses of any footfe solid material (read from its parameters)."""
     name = type(material).__name__
     if name == "Ogden":
-        return ogden_nominal(material.mu, material.alpha, material.D, l1, l2, l3)
+        return ogden_nominal(material.mu, material.alpha, material.D, l1, l2, l3, material.volumetric)
     if name == "Hyperfoam":
         return hyperfoam_nominal(material.mu, material.alpha, material.nu, l1, l2, l3)
     if name == "LinearElastic":
