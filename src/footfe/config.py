@@ -41,7 +41,11 @@ class MaterialsConfig(_Strict):
     """Material dicts as accepted by footfe.materials.material_from_dict (ABAQUS conventions)."""
 
     bone: dict = {"type": "elastic", "E": 7300.0, "nu": 0.3}
-    soft_tissue: dict = {"type": "ogden", "mu": [0.0375], "alpha": [5.5], "nu": 0.475}
+    soft_tissue: dict = Field({"type": "ogden", "mu": [0.0375], "alpha": [5.5], "nu": 0.475, "volumetric": "febio"},
+                              description=(
+        "thesis Ogden (mu 0.0375 MPa, alpha 5.5; nu assumed); volumetric: febio = K/2 ((J^2-1)/2 - ln J), "
+        "stable for every J, or abaqus (also when the key is absent) = (J-1)^2/D1, the thesis solver's form, which loses Drucker stability "
+        "below J = 0.5 (64 pinched tissue tets there by TMF 894 N on the coarse phantom); both have K = 2/D1"))
     achilles: dict = {"type": "elastic", "E": 816.0, "nu": 0.3}
     pad: dict = {"type": "hyperfoam", "mu": [0.467, -0.11], "alpha": [15.5, 3.62], "beta": [0.021, -1.05]}
     ligament: dict = {"type": "truss", "E": 260.0, "nu": 0.4, "no_compression": True}

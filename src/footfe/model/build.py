@@ -407,12 +407,14 @@ def cartilage_layers(foot, lm: Landmarks, clearance: float) -> np.ndarray:
 
 def cartilage_material(mats):
     """The cartilage continuum: neo-Hookean (Ogden, alpha = 2) with the small-strain E and nu of
-    the config's cartilage, which stays stable in the large compression a 1 mm layer sees (linear
-    elastic St Venant-Kirchhoff softens past ~40 % and collapses)."""
+    the config's cartilage, and FEBio's volumetric term, which stays stable in the large compression
+    a 1 mm layer sees. Linear elastic St Venant-Kirchhoff softens past ~40 % and collapses; ABAQUS's
+    (J - 1)^2 / D1 loses Drucker stability below J = 0.5, which the hallux's interphalangeal layer
+    reached by TMF 894 N (19 tets at J 0.34-0.42 on the coarse phantom)."""
     from footfe.materials.ogden import Ogden
 
     nu = 0.4 if mats.cartilage_poisson is None else mats.cartilage_poisson
-    return Ogden.from_poisson((mats.cartilage_modulus / (2.0 * (1.0 + nu)),), (2.0,), nu=nu)
+    return Ogden.from_poisson((mats.cartilage_modulus / (2.0 * (1.0 + nu)),), (2.0,), nu=nu, volumetric="febio")
 
 
 def glide_achilles(nodes: np.ndarray, soft_tets: np.ndarray, achilles_tets: np.ndarray,
