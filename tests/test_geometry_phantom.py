@@ -92,24 +92,26 @@ def test_plantar_thickness(ph):
     assert 16 <= _plantar_thickness(ph, ph.landmarks["calcaneal_tuberosity"], "calcaneus") <= 18
 
 
-def test_hallux_is_nearly_straight_with_its_pulp_on_the_ground(ph):
-    """The great toe stands nearly straight (interphalangeal flexion under 10 deg) and its pulp
-    reaches the ground under the distal phalanx, 7-10 mm thick there: a toe curled 18 deg pointed
-    its tip into 4.6 mm of pulp, which the push-off crushed against the pad by TMF 2.1 kN."""
+def test_toes_stand_on_their_pulp(ph):
+    """The great toe stands nearly straight (interphalangeal flexion under 10 deg) and every toe's
+    pulp reaches the ground under its distal phalanx: 7-10 mm thick under the hallux's, 6.5-10.5 mm
+    under the lesser toes'. Curled further (hallux IP 18 deg, lesser DIP 8-10 deg) the tips dug into
+    4.5-6 mm of pulp, which the push-off crushed against the pad (stalls at TMF 2.1 and 3.8 kN)."""
     def axis(name):
         q = np.argwhere(ph.labels == L.LABELS[name]).astype(float)
         a = np.linalg.svd(q - q.mean(axis=0), full_matrices=False)[2][0]
         return a if a[0] > 0 else -a
     flexion = np.degrees(np.arccos(axis("proximal_phalanx1") @ axis("distal_phalanx1")))
     assert flexion < 10.0, flexion
-    dp = np.argwhere(ph.labels == L.LABELS["distal_phalanx1"])
-    tip_i = dp[:, 0].max()
-    for i in range(tip_i - 16, tip_i - 3, 4):  # 2-8 mm behind the tip, 0.5 mm voxels
-        at = dp[dp[:, 0] == i]
-        j, k = at[np.argmin(at[:, 2])][1:]
-        soft = np.flatnonzero(ph.labels[i, j, :k] > 0)
-        assert soft.size and soft[0] * 0.5 + ph.affine[2, 3] <= 1.0, i  # the skin is on the ground
-        assert 7.0 <= (k - soft[0]) * 0.5 <= 10.0, (i, (k - soft[0]) * 0.5)
+    for toe, (lo, hi) in zip(range(1, 6), [(7.0, 10.0)] + [(6.5, 10.5)] * 4):
+        dp = np.argwhere(ph.labels == L.LABELS[f"distal_phalanx{toe}"])
+        tip_i = dp[:, 0].max()
+        for i in range(tip_i - 12, tip_i - 3, 4):  # 2-6 mm behind the tip, 0.5 mm voxels
+            at = dp[dp[:, 0] == i]
+            j, k = at[np.argmin(at[:, 2])][1:]
+            soft = np.flatnonzero(ph.labels[i, j, :k] > 0)
+            assert soft.size and soft[0] * 0.5 + ph.affine[2, 3] <= 1.0, (toe, i)  # the skin is on the ground
+            assert lo <= (k - soft[0]) * 0.5 <= hi, (toe, i, (k - soft[0]) * 0.5)
 
 
 def test_joint_gaps_in_volume(ph):

@@ -188,8 +188,10 @@ def _ray_bones(p: PhantomParams) -> tuple[dict[str, Primitive], dict]:
     r_ph = [6.0, 4.2, 4.0, 3.8, 3.6]
     # the hallux's interphalangeal joint flexed 6 deg (a nearly straight great toe, as it stands);
     # flexed 18 deg, its distal phalanx pointed 30 deg down and its tip dug into 4.6 mm of pulp,
-    # which the push-off crushed between bone and pad by TMF 2.1 kN (the solve stalled there)
-    toe_pitch = [(-12, -20, -18), (-8, -28, -38), (-8, -28, -38), (-8, -28, -38), (-8, -26, -34)]
+    # which the push-off crushed between bone and pad by TMF 2.1 kN (the solve stalled there).
+    # The lesser toes keep a flexed PIP joint (20 deg) but their DIP joints are flexed 2-4 deg, not
+    # 8-10: curled further, their tips dug into the pulp the same way by TMF 3.8 kN.
+    toe_pitch = [(-12, -20, -18), (-8, -28, -30), (-8, -28, -30), (-8, -28, -30), (-8, -26, -30)]
     toe_yaw = [-2, 0, -2, -4, -6]
     for i in range(5):
         start = mt_head[i] + (r_head[i] * s - 2.5 * ov) * direction(toe_pitch[i][0], toe_yaw[i])
@@ -372,14 +374,14 @@ def _envelope(p: PhantomParams, info: dict) -> list[Primitive]:
     r2 = 0.5 * (mth[1][2] + 7 * s + 7 * s + 1.0)
     c2 = np.array([mth[1][0], mth[1][1], r2 - 1.0])
     prims.append(RoundCone(tuple(c2), tuple(c2 + np.array([-35 * s, -4 * s, 6 * s])), r2, r2))
-    # toes; the hallux's pulp reaches the ground under its distal phalanx (the capsule's end sits
-    # 1 mm below the ground and is flattened there: about 8 mm of pulp under the phalanx's tip)
+    # toes; each toe's pulp reaches the ground under its distal phalanx (the capsule's end sits
+    # 1 mm below the ground and is flattened there): about 8 mm of pulp under the hallux's
+    # distal phalanx and 7-10 mm under the lesser toes' (was 4.5-6 mm, 2-5 mm off the ground)
     for i in range(5):
         tip = lm[f"toe{i + 1}_tip"]
         r_tip = 6.5 * s if i == 0 else 5.0 * s
         end = tip - np.array([r_tip * 0.35, 0, 0])
-        if i == 0:
-            end[2] = r_tip - 1.0
+        end[2] = r_tip - 1.0
         prims.append(RoundCone(tuple(mth[i]), tuple(end), rh[i] * s + 5 * s, r_tip))
     return prims
 
