@@ -82,8 +82,8 @@ def ankle_moment_split(fm, u: np.ndarray, tmf: float, muscle_scale: dict | None 
     parts, total = {}, 0.0
     f_ground = np.zeros((len(fm.ground_nodes), 3))
     for name, f in forces.items():
-        f_ground += f.reshape(-1, 3)[fm.ground_nodes]
         f3 = f.reshape(-1, 3)
+        f_ground += f3[fm.ground_nodes]
         share = {k: _moment(x, f3, nd, point, axis) for k, nd in supports.items()}
         total += sum(share.values())
         if any(abs(v) > 1e-9 * max(abs(muscles), 1.0) for v in share.values()):
