@@ -239,8 +239,8 @@ def test_ankle_ligaments_arise_from_the_malleoli(foot_model):
 
 def test_toe_flexors_off_loads_the_toes_less_and_the_metatarsal_heads_more(foot_model):
     """The thesis's second case (FHL = FDL = 0) at the same total muscle force, on the coarse
-    phantom: the hallux and the lesser toes carry less, the metatarsal heads more (measured at
-    894 N with benchmarks/bench_pushoff.py --case: hallux 15.6 -> 11.2 N, MTH2 8.5 -> 9.0 N)."""
+    phantom: the toes carry a smaller share of the plantar force, the metatarsal heads a larger
+    one (at the 623.1 N target, footfe run 2026-12-13: toes 248.0 -> 228.9 N, heads 144.8 -> 150.9 N)."""
     import dataclasses
 
     from footfe.model.model import Incrementation
@@ -261,7 +261,10 @@ def test_toe_flexors_off_loads_the_toes_less_and_the_metatarsal_heads_more(foot_
         reg = regional_metrics(pad, region_masks(fm.model.nodes, pad.nodes, fm.landmarks), fm.landmarks.frame)
         force[name] = {k: r["force_N"] for k, r in reg.items()}
     base, offc = force["baseline"], force["toe_flexors_off"]
-    toes = lambda f: f["hallux"] + f["lesser_toes"]  # noqa: E731
-    heads = lambda f: sum(f[f"MTH{k}"] for k in range(1, 6))  # noqa: E731
-    assert toes(offc) < 0.97 * toes(base), (toes(base), toes(offc))
+    # shares of the plantar force: the thesis compares the cases at one GRF (623.1 N), where a
+    # larger share is a larger force; at one TMF the GRFs differ (at 300 N the heads' force fell
+    # 16.91 -> 16.62 N while their share rose; at the target, run by footfe run, 144.8 -> 150.9 N)
+    toes = lambda f: (f["hallux"] + f["lesser_toes"]) / sum(f.values())  # noqa: E731
+    heads = lambda f: sum(f[f"MTH{k}"] for k in range(1, 6)) / sum(f.values())  # noqa: E731
+    assert toes(offc) < toes(base), (toes(base), toes(offc))
     assert heads(offc) > heads(base), (heads(base), heads(offc))

@@ -150,16 +150,20 @@ def pose_foot(mesh, angle_deg: float, mtp_extension_deg: float | None = None) ->
     pivot = lm["MTH1"]
     axis = lm["MTH5"] - lm["MTH1"]
     axis /= np.linalg.norm(axis)
-    current = metatarsal_angle(mesh, 2)
     target = float(angle_deg)
     lab = mesh.tet_label
     bone_nodes = {name: np.unique(mesh.tets[lab == i]) for i, name in enumerate(L.BONES, start=1)}
     ext0 = mtp_extension(x0, bone_nodes, lm.frame.anterior)
-    info = {"mt2_before_deg": current, "mtp2_extension_before_deg": ext0}
     mt2 = x0[bone_nodes["metatarsal2"]]
 
     def angle_after(theta):
         return shaft_angle((mt2 - pivot) @ _rotation(axis, theta).T + pivot, lm.frame.anterior)
+
+    # the angle the root finder drives, not metatarsal_angle's (whose anterior is the calcaneus ->
+    # metatarsal direction, 0.03 deg apart on the phantom): with two definitions a foot already at
+    # the target read as 0.03 deg off, and the bracket [0, 45 deg] held no sign change
+    current = angle_after(0.0)
+    info = {"mt2_before_deg": current, "mtp2_extension_before_deg": ext0}
 
     from scipy.optimize import brentq
 
