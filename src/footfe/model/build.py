@@ -20,7 +20,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from footfe.anatomy import atlas
-from footfe.anatomy.landmarks import Landmarks, find_landmarks, metatarsal_angle, shaft_angle
+from footfe.anatomy.landmarks import Landmarks, find_landmarks, shaft_angle
 from footfe.config import Config
 from footfe.contact import Coulomb, ContactPair, ElasticFoundation, Hard, Interaction
 from footfe.errors import ModelError
@@ -208,7 +208,7 @@ def pose_foot(mesh, angle_deg: float, mtp_extension_deg: float | None = None) ->
         raise ModelError(f"posing to {angle_deg} deg (MTP extension {mtp_extension_deg} deg) inverts {(vol <= 0).sum()} "
                          "elements; use smaller angles or a scan taken closer to the push-off posture")
     return {**info, "rotation_deg": float(np.degrees(abs(theta))), "toe_rotation_deg": float(np.degrees(phi)),
-            "mt2_after_deg": metatarsal_angle(mesh, 2),
+            "mt2_after_deg": angle_after(theta),
             "mtp2_extension_deg": mtp_extension(mesh.nodes, bone_nodes, lm.frame.anterior),
             "min_volume_ratio": float(ratio.min())}
 
