@@ -71,3 +71,19 @@ def test_a_failed_trial_reports_the_load_its_kept_state_carries():
     assert np.isclose(r.grf[2], toy.grf(solver.reactions())[2])
     assert g1 < r.grf[2] < 3 * g1
     assert f"TMF {reached:.1f} N" in r.message
+
+
+def test_a_later_trial_starts_with_the_increment_the_last_one_ended_on():
+    """Trial 2 starts with the load increment (in N of TMF) trial 1 ended on, not with its own
+    step's initial fraction: the foot's stiffness does not reset between trials."""
+    toy = _Toy(initial_increment=0.05)
+    recs = []
+    solver = NewtonSolver(toy.model, SolverOptions(), on_increment=recs.append)
+    r = find_tmf(toy, solver, target=1.0, rel_tol=0.001, tmf0=1.0, max_trials=2)
+    (t1, _), (t2, _) = r.history
+    first = [x for x in recs if x.step == "tmf trial 1" and x.converged]
+    second = [x for x in recs if x.step == "tmf trial 2"]
+    carried = max(x.dt for x in first[-2:]) * t1  # N of TMF
+    expected = float(np.clip(carried / abs(t2 - t1), 0.05, 0.25))
+    assert expected > 0.05  # the test means something: trial 1 grew its increments
+    assert np.isclose(second[0].dt, expected, rtol=1e-9), (second[0].dt, expected, carried, t1, t2)

@@ -3,12 +3,16 @@
 The muscles drive the foot into the ground; nothing displaces the ground. Each trial TMF is a new
 quasi-static step continuing from the last converged state (so friction history carries over),
 and the next trial comes from the secant through the last two (TMF, GRF) points — the first from
-proportionality, GRF ~ TMF. Typically 3-5 steps reach 1 %.
+proportionality, GRF ~ TMF. Typically 2-4 steps reach 1 %.
+
+A trial after the first starts with the load increment (in N of TMF) the last trial ended on, not
+with its step's initial fraction: the foot's stiffness does not reset between trials, and a
+restart at 5 % of a 3.5 kN trial costs a dozen needless increments.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -36,8 +40,20 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
     tmf = float(tmf0 if tmf0 is not None else THESIS_TMF * 0.5)
     hist: list[tuple[float, float]] = [(0.0, 0.0)]
     grf = np.zeros(3)
+    carried = None  # size (N of TMF) of the increments the last trial ended on
     for k in range(1, max_trials + 1):
-        summ = solver.run_step(fm.step(f"tmf trial {k}", tmf, muscle_scale))
+        step = fm.step(f"tmf trial {k}", tmf, muscle_scale)
+        delta = abs(tmf - hist[-1][0])
+        if carried is not None and delta > 0:
+            inc = step.incrementation
+            step = replace(step, incrementation=replace(
+                inc, initial=float(np.clip(carried / delta, inc.initial, inc.maximum))))
+        n_rec = len(solver.history)
+        summ = solver.run_step(step)
+        done = [r.dt for r in solver.history[n_rec:] if r.converged]
+        if done:
+            # the last increment is often cut short to land on the step's end: take the larger of two
+            carried = max(done[-2:]) / step.incrementation.period * delta
         if not summ.converged:
             # the solver keeps the trial's last converged increment: report the load it carries
             # there (loads are linear in TMF), not the last converged trial's
@@ -62,8 +78,10 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
             nxt = t1 * target / g1
         else:
             nxt = t1 + (target - g1) * (t1 - t0) / (g1 - g0)
-        # unloading is cheap and safe (each trial continues from the last state), overshooting is not
-        tmf = float(np.clip(nxt, 0.25 * t1, 3.0 * t1))
+        # unloading is cheap and safe (each trial continues from the last state); a far overshoot
+        # is not, but GRF / TMF varies by a few % over the foot's range (0.131-0.141 on the phantom
+        # from 0.3 to 4.7 kN), so the secant through the origin may reach far
+        tmf = float(np.clip(nxt, 0.25 * t1, 6.0 * t1))
     return TargetingResult(hist[-1][0], grf, False, hist[1:],
                            f"GRF target not reached within {max_trials} trials (last {grf[2]:.1f} N)")
 
