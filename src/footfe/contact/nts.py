@@ -41,6 +41,7 @@ from footfe.contact.normal import Hard
 from footfe.contact.pairs import ContactPair, RigidPlane
 from footfe.contact.search import Projection, closest_point_on_triangles, facet_normals, project_points
 from footfe.errors import ModelError
+from footfe.solver.linalg import coo_sum
 from footfe.model.checks import GROUND, bodies, free_modes, rigid_body_modes
 from footfe.model.model import Model
 
@@ -195,19 +196,31 @@ def gap_hessian(X4: np.ndarray) -> np.ndarray:
     """Second derivative (m, 12, 12) of the point-to-facet-plane distance g (see _gap_gradient),
     by central differences of its exact gradient (step 1e-6 of the facet size; symmetrised).
     It carries the rotation of the facet normal, which dominates the tangent when a law
-    transmits pressure across a finite gap (elastic foundation)."""
+    transmits pressure across a finite gap (elastic foundation). The 24 perturbed gradients are
+    one call: twelve columns of small calls cost the foot's 21 pairs 30 s of a 5-minute solve."""
     m = len(X4)
-    H = np.empty((m, 12, 12))
     size = np.linalg.norm(X4[:, 2] - X4[:, 1], axis=1) + np.linalg.norm(X4[:, 3] - X4[:, 1], axis=1)
     eps = 1e-6 * size
-    flat = X4.reshape(m, 12)
-    for j in range(12):
-        Xp = flat.copy()
-        Xm = flat.copy()
-        Xp[:, j] += eps
-        Xm[:, j] -= eps
-        H[:, :, j] = (_gap_gradient(Xp.reshape(m, 4, 3)) - _gap_gradient(Xm.reshape(m, 4, 3))).reshape(m, 12) / (2 * eps)[:, None]
+    cols = np.arange(12)
+    X = np.repeat(X4.reshape(1, m, 12), 24, axis=0)  # (2 j + 0: +eps, 2 j + 1: -eps, point, coordinate)
+    X[2 * cols, :, cols] += eps
+    X[2 * cols + 1, :, cols] -= eps
+    g = _gap_gradient(X.reshape(24 * m, 4, 3)).reshape(12, 2, m, 12)
+    H = ((g[:, 0] - g[:, 1]) / (2 * eps)[None, :, None]).transpose(1, 2, 0)  # (point, component, column)
     return 0.5 * (H + H.transpose(0, 2, 1))
+
+
+def _expand_hessian(H4: np.ndarray, Ns: np.ndarray) -> np.ndarray:
+    """The Hessian H4 (m, 4, 3, 4, 3) over (x_s, facet nodes) expanded to (slave nodes, facet
+    nodes), (m, 3k, 3k): x_s = sum_k N_k x_k, so the slave blocks carry N_k (and N_k N_l)."""
+    m, ks = Ns.shape
+    k = ks + 3
+    He = np.empty((m, k, 3, k, 3))
+    He[:, :ks, :, :ks] = Ns[:, :, None, None, None] * Ns[:, None, None, :, None] * H4[:, 0, :, 0][:, None, :, None, :]
+    He[:, :ks, :, ks:] = Ns[:, :, None, None, None] * H4[:, None, 0, :, 1:]
+    He[:, ks:, :, :ks] = H4[:, 1:, :, 0][:, :, :, None, :] * Ns[:, None, None, :, None]
+    He[:, ks:, :, ks:] = H4[:, 1:, :, 1:]
+    return He.reshape(m, 3 * k, 3 * k)
 
 
 def _normal_derivative(v: np.ndarray, n: np.ndarray) -> np.ndarray:
@@ -230,15 +243,16 @@ def _normal_derivative(v: np.ndarray, n: np.ndarray) -> np.ndarray:
     return np.einsum("mik,mjkl->mjil", proj, dc)
 
 
-def _scatter(nodes: np.ndarray, Ke: np.ndarray, n_dof: int, col_nodes: np.ndarray | None = None) -> sp.csr_matrix:
-    """Sum element matrices Ke (m, 3k, 3l) over node lists (m, k) (rows) and ``col_nodes`` (m, l)
-    (columns; default the same nodes) into a CSR (n_dof, n_dof)."""
+def _scatter(nodes: np.ndarray, Ke: np.ndarray, n_dof: int, col_nodes: np.ndarray | None = None) -> sp.coo_matrix:
+    """Element matrices Ke (m, 3k, 3l) over node lists (m, k) (rows) and ``col_nodes`` (m, l)
+    (columns; default the same nodes) as a COO (n_dof, n_dof) with duplicates: the solver sums
+    every contribution in one pass (footfe.solver.newton), so a CSR here is a sort for nothing."""
     m, k = nodes.shape
     rdofs = (3 * nodes[:, :, None] + np.arange(3)).reshape(m, 3 * k)
     cdofs = rdofs if col_nodes is None else (3 * col_nodes[:, :, None] + np.arange(3)).reshape(m, -1)
     rows = np.repeat(rdofs, cdofs.shape[1], axis=1).ravel()
     cols = np.tile(cdofs, (1, rdofs.shape[1])).ravel()
-    return sp.csr_matrix((Ke.ravel(), (rows, cols)), shape=(n_dof, n_dof))
+    return sp.coo_matrix((Ke.ravel(), (rows, cols)), shape=(n_dof, n_dof))
 
 
 def _forces(nodes: np.ndarray, fe: np.ndarray, n_dof: int) -> np.ndarray:
@@ -514,12 +528,7 @@ class NodeToSurface:
                 # + w p d2h/du2 (h = -g): facet rotation; expanded from (x_s, facet) to (slave nodes, facet)
                 X4 = np.concatenate([xs[ci][:, None, :], x[self.tris[pr.tri[ci]]]], axis=1)
                 H4 = -gap_hessian(X4).reshape(m, 4, 3, 4, 3)
-                ks = Ns.shape[1]
-                J = np.zeros((m, 4, k))
-                J[:, 0, :ks] = Ns
-                J[:, 1:, ks:] = np.eye(3)
-                He = np.einsum("mak,maibj,mbl->mkilj", J, H4, J).reshape(m, 3 * k, 3 * k)
-                Ke += (W * p)[ci][:, None, None] * He
+                Ke += (W * p)[ci][:, None, None] * _expand_hessian(H4, Ns)
             mats.append(_scatter(el_n, Ke, self.n_dof))
         if self.friction is not None and len(ci):
             st, sb = self._start_tri[ci], self._start_bary[ci]
@@ -546,7 +555,9 @@ class NodeToSurface:
             f += _forces(el_t, -(Wc[:, None, None] * wT[:, :, None] * rm.tau[:, None, :]), self.n_dof)
             if tangent:
                 m, k = el_t.shape
-                KT = -Wc[:, None, None, None, None] * np.einsum("ma,mb,mij->maibj", wT, wT, rm.D @ P)
+                # a broadcast product: einsum's three-operand path loops in C over every index (88 ms a call on the pad)
+                ww = -Wc[:, None, None] * wT[:, :, None] * wT[:, None, :]
+                KT = ww[:, :, None, :, None] * (rm.D @ P)[:, None, :, None, :]
                 mats.append(_scatter(el_t, KT.reshape(m, 3 * k, 3 * k), self.n_dof))
                 if self.friction.tangent == "consistent" and rm.slip.any():
                     s_ = np.flatnonzero(rm.slip)
@@ -568,7 +579,7 @@ class NodeToSurface:
                     mats.append(_scatter(el_t, Kr.reshape(m, 3 * k, 9), self.n_dof, fn))
                     sym = False
         if tangent:
-            K = sum(mats[1:], mats[0]) if mats else sp.csr_matrix((self.n_dof, self.n_dof))
+            K = coo_sum(mats) if mats else sp.coo_matrix((self.n_dof, self.n_dof))
         self._last = {"p": p, "h": h, "status": status, "tau": tau, "proj": pr, "x": x, "xs": xs, "closed": closed}
         return f, K, self._nodal_state(p, h, status, tau, n), sym
 

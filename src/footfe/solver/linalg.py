@@ -56,6 +56,22 @@ try:  # MKL's wheels exist for x86-64 only (pyproject.toml)
 except (ImportError, OSError):  # pragma: no cover - exercised on machines without MKL
     _PyPardisoSolver = None
 
+def coo_sum(mats: list) -> sp.coo_matrix:
+    """Sum of sparse matrices with different patterns as one COO with duplicates: no sort and no
+    merge (a chain of ``+`` costs O(n_rows) per term, and each CSR conversion a sort, which
+    dominated for the foot's 21 contact-pair matrices). Whoever factorises sums the duplicates once.
+
+    >>> import scipy.sparse as sp
+    >>> coo_sum([sp.eye(2), sp.coo_matrix(([1.0], ([0], [1])), shape=(2, 2))]).toarray().tolist()
+    [[1.0, 1.0], [0.0, 1.0]]
+    """
+    if len(mats) == 1:
+        return mats[0].tocoo()
+    coo = [m.tocoo() for m in mats]
+    return sp.coo_matrix((np.concatenate([c.data for c in coo]),
+                          (np.concatenate([c.row for c in coo]), np.concatenate([c.col for c in coo]))), shape=mats[0].shape)
+
+
 BACKENDS = ("auto", "pardiso", "cholmod", "superlu")
 _INSTALLED = {"pardiso": _PyPardisoSolver is not None, "cholmod": _cholmod is not None, "superlu": True}
 

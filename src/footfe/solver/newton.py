@@ -33,7 +33,7 @@ from footfe.errors import LinearSolverError, MaterialStabilityError
 from footfe.model.checks import check_constraints
 from footfe.model.model import Model, Step
 from footfe.solver.assembly import Assembler, InvertedElementsError
-from footfe.solver.linalg import LinearSolver
+from footfe.solver.linalg import LinearSolver, coo_sum
 
 
 TECHNIQUES = ("full newton", "quasi-newton")
@@ -169,10 +169,10 @@ class _System:
             fc, Kc, sym = c.evaluate(u, tangent)
             f = f + fc
             if Kc is not None:
-                extras.append(sp.csr_matrix(Kc))
+                extras.append(Kc)
                 symmetric &= bool(sym)
         # summed once here, so every use of the tangent sees one extra matrix (or None)
-        return f, (K, _summed(extras) if extras else None, symmetric) if tangent else None
+        return f, (K, coo_sum(extras) if extras else None, symmetric) if tangent else None
 
     def hook(self, name: str, *args):
         out = None
@@ -269,8 +269,8 @@ class _Partition:
     def K_fc_dot(self, Ks, du_c: np.ndarray) -> np.ndarray:
         K, extra, _ = Ks
         out = np.bincount(self.fc_rows, weights=K.data[self.idx_fc] * du_c[self.fc_cols], minlength=self.nf).astype(float)
-        if extra is not None and self.nc:
-            out += extra[self.free_dofs][:, self.fixed_dofs] @ du_c
+        if extra is not None and self.nc and np.any(du_c):
+            out += extra.tocsr()[self.free_dofs][:, self.fixed_dofs] @ du_c
         return out
 
 
@@ -280,16 +280,6 @@ def _step_options(options: SolverOptions, step: Step) -> SolverOptions:
         return options
     return replace(options, technique=step.technique or options.technique,
                    reform_kernel=step.reform_kernel or options.reform_kernel)
-
-
-def _summed(mats: list) -> sp.csr_matrix:
-    """Sum of sparse matrices with different patterns in one COO -> CSR pass (a chain of ``+``
-    costs O(n_rows) per term, which dominates for 20 small contact-pair matrices)."""
-    if len(mats) == 1:
-        return mats[0]
-    coo = [m.tocoo() for m in mats]
-    return sp.csr_matrix((np.concatenate([c.data for c in coo]),
-                          (np.concatenate([c.row for c in coo]), np.concatenate([c.col for c in coo]))), shape=mats[0].shape)
 
 
 def _unique_bc(step: Step) -> tuple[np.ndarray, np.ndarray]:
