@@ -84,6 +84,20 @@ def test_a_later_trial_starts_with_the_increment_the_last_one_ended_on():
     first = [x for x in recs if x.step == "tmf trial 1" and x.converged]
     second = [x for x in recs if x.step == "tmf trial 2"]
     carried = max(x.dt for x in first[-2:]) * t1  # N of TMF
-    expected = float(np.clip(carried / abs(t2 - t1), 0.05, 0.25))
+    expected = float(np.clip(carried / abs(t2 - t1), 0.05, max(0.25, min(1.0, carried / abs(t2 - t1)))))
     assert expected > 0.05  # the test means something: trial 1 grew its increments
     assert np.isclose(second[0].dt, expected, rtol=1e-9), (second[0].dt, expected, carried, t1, t2)
+
+
+def test_a_short_last_trial_is_one_increment():
+    """A trial whose whole step is smaller than the increment the last one ended on is solved in
+    one increment (the step's own maximum fraction would otherwise split it)."""
+    toy = _Toy(initial_increment=0.05)
+    recs = []
+    solver = NewtonSolver(toy.model, SolverOptions(), on_increment=recs.append)
+    r = find_tmf(toy, solver, target=1.0, rel_tol=1e-4, tmf0=1.0, max_trials=4)
+    short = [k for k in range(2, len(r.history) + 1)
+             if abs(r.history[k - 1][0] - r.history[k - 2][0]) < 0.05 * r.history[k - 2][0]]
+    assert short  # the secant's last corrections are small steps
+    for k in short:
+        assert len([x for x in recs if x.step == f"tmf trial {k}"]) == 1

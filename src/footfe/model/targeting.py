@@ -46,8 +46,10 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
         delta = abs(tmf - hist[-1][0])
         if carried is not None and delta > 0:
             inc = step.incrementation
+            # a short trial (the last few % of the GRF) that the carried increment spans is one increment
+            top = max(inc.maximum, min(inc.period, carried / delta))
             step = replace(step, incrementation=replace(
-                inc, initial=float(np.clip(carried / delta, inc.initial, inc.maximum))))
+                inc, initial=float(np.clip(carried / delta, inc.initial, top)), maximum=top))
         n_rec = len(solver.history)
         summ = solver.run_step(step)
         done = [r.dt for r in solver.history[n_rec:] if r.converged]
