@@ -109,9 +109,6 @@ class SolverConfig(_Strict):
         "after 9 iterations an increment is also accepted when ||R||_2 <= this x ||loads and reactions||_2 "
         "(ANSYS's force criterion, 0.5 % there too): a skin point cycling on the stick/slip boundary "
         "leaves ~0.1 N that ABAQUS's 0.02 q (~0.01 N here) never accepts; null: ABAQUS's criteria only"))
-    force_norm_after: int = Field(9, ge=0, le=50, description=(
-        "the iteration after which force_norm_tol applies (ANSYS: 0, from the first; ABAQUS's slow-convergence "
-        "point I_P: 9)"))
     max_iterations: int = Field(25, ge=2)
     divergence_checks: int = Field(3, ge=1, description="consecutive residual increases taken as divergence")
     easy_iterations: int = Field(12, ge=1, description="increments converging in at most this many iterations (twice in a row) grow x1.5")

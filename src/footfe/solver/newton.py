@@ -50,12 +50,6 @@ class SolverOptions:
     # contact-stop kink leaves (measured on the foot: 0.05-0.16 N at one plantar node, period 3-6,
     # while ABAQUS's 0.02 q is 0.004-0.011 N and ||F_ref|| ~ 100 N)
     force_norm_tol: float | None = None
-    # the iteration after which the force criterion applies (None: slow_after). ANSYS applies it
-    # from the first; on the foot from 1.2 to 4.7 kN of TMF the residual sits at 0.3-2 N on the
-    # hallux for iterations 4-18 of every increment (stick/slip flips of a few points under it, with
-    # the exact tangent too), so past slow_after each increment spent 10-18 iterations to reach
-    # what the criterion accepted
-    force_norm_after: int | None = None
     displacement_tol: float = 1e-2  # ABAQUS C_n^alpha
     max_iterations: int = 16
     divergence_checks: int = 2  # consecutive residual increases that count as divergence (ABAQUS: 2)
@@ -599,8 +593,7 @@ def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt,
         res_ok = r_max <= tol * q
         settled = it > opt.slow_after
         by_norm = ""
-        norm_from = opt.slow_after if opt.force_norm_after is None else opt.force_norm_after
-        if it > norm_from and not res_ok and opt.force_norm_tol is not None and flux is not None and len(flux):
+        if settled and not res_ok and opt.force_norm_tol is not None and flux is not None and len(flux):
             r2, f2 = float(np.linalg.norm(R[free])), float(np.linalg.norm(f_int[flux]))
             res_ok = r2 <= opt.force_norm_tol * f2
             by_norm = f"accepted by the force-norm criterion (||R|| {r2:.3g} N <= {opt.force_norm_tol:g} x {f2:.3g} N)" if res_ok else ""
@@ -613,7 +606,7 @@ def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt,
         # is under C_n Du the increment has converged (measured on bench_contact: 2 of 43 iterations)
         c_next = c_max * r_max / rec.residuals[-2] if it > 1 and 0 < r_max < rec.residuals[-2] else np.inf
         small_c = min(c_max, c_next) <= opt.displacement_tol * max(du_max, 1e-300)
-        if (res_ok and (small_c or settled or by_norm)) or r_max <= 1e-13 * max(q, 1e-300) or (q == 0 and r_max == 0):
+        if (res_ok and (small_c or settled)) or r_max <= 1e-13 * max(q, 1e-300) or (q == 0 and r_max == 0):
             refusal = system.hook("check_iteration")
             # the residual is exact whatever the contact status (penalty laws are continuous), so a
             # status flip only earns more iterations a few times: points cycling on the stick/slip
