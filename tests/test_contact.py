@@ -369,3 +369,42 @@ def test_small_sliding_joint_turned_on_a_cylinder_carries_no_moment_once_renewed
         assert abs(M_inc) < 0.35 * lag
     else:
         assert abs(M_conv) == pytest.approx(lag, rel=0.3)
+
+
+@pytest.mark.parametrize("renew", [False, True])
+def test_small_sliding_points_overhanging_the_master_carry_nothing(renew):
+    """A slave face (x 0.5..1.5 mm) half past its master (x 0..1 mm), 1 mm apart and closed by
+    0.5 mm of a layer the law sees from each point's initial gap: the points over the master press
+    with E_c / t_c x closure (closed form), those more than OVERHANG facets past its boundary edge
+    press on nothing. Held on the edge facet, they would push against its extended plane."""
+    from footfe.contact.nts import OVERHANG, NodeToSurface
+    from footfe.contact.verification import face_triangles, two_blocks
+    from footfe.materials.elastic import LinearElastic
+    from footfe.model.model import Surface
+    from footfe.verification.box import box_tets
+
+    lo_n, lo_t = box_tets((1.0, 1.0, 1.0), (4, 4, 1))
+    up_n, up_t = box_tets((1.0, 1.0, 1.0), (8, 4, 1), origin=(0.5, 0.0, 2.0))
+    nodes, up_t = np.vstack([lo_n, up_n]), up_t + len(lo_n)
+    master = face_triangles(nodes, lo_t, 2, 1.0)
+    slave = face_triangles(nodes, up_t, 2, 2.0)
+    mat = LinearElastic(7300.0, 0.3)
+    law = ElasticFoundation(2.16)
+    pair = ContactPair("joint", "S", "M", Interaction("CARTILAGE", law), small_sliding=True, renew_each_increment=renew)
+    m = Model(nodes, two_blocks(("LO", lo_t, mat), ("UP", up_t, mat)),
+              surfaces={"S": Surface("S", slave), "M": Surface("M", master)}, contact_pairs=[pair])
+    c = NodeToSurface(m, pair)
+    u = np.zeros_like(nodes)
+    u[len(lo_n):, 2] = -0.5
+    c.begin_increment(np.zeros(nodes.size))
+    f = c.evaluate(u.ravel(), False)[0].reshape(-1, 3)
+    s_nodes = np.unique(slave)
+    x = nodes[s_nodes, 0]
+    fz = -f[s_nodes, 2]  # the pair returns internal forces: the push on the slave is their negative
+    assert np.all(fz[x > 1.0 + OVERHANG * 0.25 + 1e-9] == 0.0)
+    inside = x < 1.0 - 1e-9
+    assert np.all(fz[inside] > 0)
+    # the layer's closed form over the nodes that press: E_c / t_c x closure x their tributary area,
+    # the overlap (0.5 x 1 mm) plus the outer half of the column on the master's edge (x = 1 mm)
+    p = law.modulus / 1.0 * 0.5
+    assert fz.sum() == pytest.approx(p * (0.5 + 0.125 / 2) * 1.0, rel=1e-9)

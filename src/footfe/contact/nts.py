@@ -169,6 +169,35 @@ def orient_outward(model: Model, tris: np.ndarray) -> np.ndarray:
     return out
 
 
+#: a small-sliding point whose projection lies this far (in barycentric units, about facet sizes)
+#: beyond a boundary edge of its master surface overhangs it: it has no master to press on. Held
+#: on the boundary facet it would be measured against that facet's extended plane (measured on the
+#: foot at 4.8 kN: points up to 1.9 facets past the talonavicular, talocalcaneal and MTP1 masters'
+#: edges carried 50-100 MPa on the bone stop, the largest joint "penetrations" after the talocrural)
+OVERHANG = 0.25
+
+
+def boundary_edges(tris: np.ndarray) -> np.ndarray:
+    """(m, 3) bool: whether the edge of each triangle opposite its vertex i belongs to no other
+    triangle of the surface (its boundary).
+
+    >>> boundary_edges(np.array([[0, 1, 2], [2, 1, 3]])).tolist()
+    [[False, True, True], [True, True, False]]
+    """
+    e = np.stack([tris[:, [1, 2]], tris[:, [2, 0]], tris[:, [0, 1]]], axis=1)  # opposite vertex 0, 1, 2
+    key = np.sort(e, axis=2).reshape(-1, 2)
+    _, inv, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    return (cnt[inv.ravel()] == 1).reshape(len(tris), 3)
+
+
+def overhangs(tri: np.ndarray, bary: np.ndarray, boundary: np.ndarray, tol: float = OVERHANG) -> np.ndarray:
+    """(n,) bool: points whose (unclamped) plane coordinates ``bary`` on facet ``tri`` lie more than
+    ``tol`` past one of its boundary edges (``boundary`` from boundary_edges)."""
+    ok = tri >= 0
+    be = boundary[np.where(ok, tri, 0)]
+    return ok & (be & (bary < -tol)).any(axis=1)
+
+
 def _plane_coordinates(xs: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Barycentric coordinates (m, 3) of the projections of points xs (m, 3) onto the planes of
     facets v (m, 3, 3), unclamped (they may leave [0, 1] when a point slides past an edge)."""
@@ -391,8 +420,12 @@ class NodeToSurface:
         gap0 = proj0.gap
         self.t_c = self.law.thicknesses(np.where(np.isfinite(gap0), gap0, 0.0)) if self.law.uses_thickness() else np.zeros(nq)
         self.reach = self.law.reach(self.t_c)
+        self.off = np.zeros(nq, bool)  # small sliding: points overhanging their master (inactive)
         if pair.small_sliding:
             self.small = (proj0.tri.copy(), proj0.bary.copy())
+            if self.plane is None:
+                self._boundary = boundary_edges(self.tris)
+                self.off = overhangs(*self.small, self._boundary)
         found = proj0.found
         pen = found & (gap0 < -1e-9 * self.L)
         if pair.adjust is not None and not self.law.uses_thickness():
@@ -492,7 +525,7 @@ class NodeToSurface:
         pr = self._project(x)
         nq = self.n_points
         h = np.where(np.isfinite(pr.gap), -pr.gap + self.h_offset, -np.inf)
-        valid = (pr.tri >= 0) & (h <= self.h_max) & (h > -(self.reach + 1e-12 * self.L))
+        valid = (pr.tri >= 0) & (h <= self.h_max) & (h > -(self.reach + 1e-12 * self.L)) & ~self.off
         hv = np.where(valid, h, -1e30)
         if isinstance(self.law, Hard):
             p, dp = self.law.pressure(hv, self.t_c, k=self.k_pen, lam=self.lam if self.law.augmented else None)
@@ -614,6 +647,10 @@ class NodeToSurface:
             pr, held = self._search(x, self._points(x)), self.small
             ok = pr.tri >= 0  # a point off every master facet keeps the facet it had
             self.small = (np.where(ok, pr.tri, held[0]), np.where(ok[:, None], pr.bary, held[1]))
+            # decided once per increment, as the facet: a point that slid off during the increment
+            # keeps pressing until the next renewal, so Newton never sees it switch
+            if self.plane is None:
+                self.off = overhangs(*self.small, self._boundary)
         self.lam = self.lam_conv.copy()
         self._n_aug = 0
         self._status_check = self.status_conv.copy()
