@@ -1,0 +1,133 @@
+"""One push-off increment from a `footfe run` results folder's converged state, iteration by
+iteration: the largest residual and its node, the contact points that changed status, the bones
+Newton's correction moves most, and (``--fd-at K``) each contribution's tangent against a central
+difference of its forces along iteration K's direction. The diagnostic behind the README's
+"Why the push-off's increments take 10-18 iterations".
+
+    footfe run -o /tmp/run --case baseline
+    python benchmarks/bench_increment.py /tmp/run --trial 1 --dtmf 300 --fd-at 10
+
+The folder's mesh is reused. A fresh solver carries no friction history, so a 1 N increment
+first settles the stick anchors at the state; ``--consistent`` uses the consistent friction tangent.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("run", type=Path, help="a footfe run results folder")
+    ap.add_argument("--case", default="baseline")
+    ap.add_argument("--trial", type=int, default=None, help="start from this TMF trial's state (history/trial_NN.vtu; default: the final state)")
+    ap.add_argument("--dtmf", type=float, default=300.0, help="the increment, N of TMF")
+    ap.add_argument("--fd-at", type=int, default=None, help="check every tangent at this iteration of the increment")
+    ap.add_argument("--consistent", action="store_true", help="the consistent (unsymmetric) friction tangent")
+    args = ap.parse_args()
+
+    import meshio
+
+    import footfe.model.build as build
+    import footfe.solver.newton as newton
+    from footfe.config import load_config
+    from footfe.model.model import Incrementation
+    from footfe.run import prepare_meshes, solver_options
+
+    cfg = load_config(args.run / "config.yaml")
+    foot, pad = prepare_meshes(cfg, args.run, print)
+    if args.consistent:
+        coulomb = build.Coulomb
+        build.Coulomb = lambda mu, *a, **k: coulomb(mu, *a, tangent="consistent", **k)
+    fm = build.build_foot_model(foot, pad, cfg)
+    scale = next(c.muscle_scale for c in cfg.loading.cases if c.name == args.case) or None
+    cdir = args.run / args.case
+    if args.trial is not None:
+        u0 = np.asarray(meshio.read(cdir / "history" / f"trial_{args.trial:02d}.vtu").point_data["U"], float).ravel()
+        tmf0 = float(json.loads((cdir / "summary.json").read_text())["tmf_history"][args.trial - 1]["tmf_N"])
+    else:
+        st = np.load(cdir / "state.npz")
+        u0, tmf0 = st["u"], float(st["tmf"])
+    opts = dataclasses.replace(solver_options(cfg), stabilize=None)
+    log: list[str] = []
+    bones = fm.landmarks.bone_nodes
+
+    def report(rec):
+        print(f"{rec.step}: {rec.iterations} iterations, {'converged' if rec.converged else 'cut back'} {rec.reason[:100]}")
+        for k, (r, n) in enumerate(zip(rec.residuals, rec.residual_nodes)):
+            print(f"  it {k + 1:2d}  |R|max {r:8.2e} N at node {n:5d} {np.round(fm.model.nodes[n], 1)}  {log[k] if k < len(log) else ''}")
+        log.clear()
+
+    solver = newton.NewtonSolver(fm.model, opts, contributions=fm.contributions(), u0=u0, on_increment=report)
+    solver.f_prev = fm.loads(tmf0, scale).vector(fm.model.n_dof)
+    system = solver.system
+    pending: list[str] = []
+    for c in system.contributions:
+        if hasattr(c, "pair") and hasattr(c, "status_changes"):
+            def counted(closure_only=False, c=c, orig=c.status_changes):
+                n = orig(closure_only)
+                if n and not closure_only:
+                    pending.append(f"{c.pair.name}:{n}")
+                return n
+            c.status_changes = counted
+    hook = system.hook
+
+    def logged_hook(name, *a):
+        out = hook(name, *a)
+        if name == "status_changes":
+            log.append(" ".join(pending))
+            pending.clear()
+        return out
+    system.hook = logged_hook
+
+    def fd_check(u, d):
+        eps = 1e-4 / max(float(np.abs(d).max()), 1e-30)
+        parts = [("solids + trusses", lambda v, t: system.asm._assemble(v, t, False)[:2])]
+        parts += [(getattr(getattr(c, "pair", None), "name", type(c).__name__), lambda v, t, c=c: c.evaluate(v, t)[:2])
+                  for c in system.contributions]
+        for name, ev in parts:
+            _, K = ev(u, True)
+            if K is None:
+                continue
+            fd = (ev(u + eps * d, False)[0] - ev(u - eps * d, False)[0]) / (2 * eps)
+            kd = K @ d
+            err = np.linalg.norm((fd - kd).reshape(-1, 3), axis=1)
+            n = int(np.argmax(err))
+            print(f"    tangent {name:22s} max |K d| {np.abs(kd).max():9.3g}  max |fd - K d| {err[n]:9.3g} at node {n}")
+            ev(u, True)  # the contribution's state back at u
+
+    search, iteration = newton._line_search, [0]
+
+    def traced_search(system_, u, delta, free, *a, **k):
+        iteration[0] += 1
+        if args.fd_at is not None and iteration[0] == args.fd_at + settle_iterations[0]:
+            d = np.zeros_like(u)
+            d[free] = delta
+            fd_check(u.copy(), d)
+        out = search(system_, u, delta, free, *a, **k)
+        step = np.zeros_like(u)
+        step[free] = out[0] * delta
+        d3 = step.reshape(-1, 3)
+        moved = sorted(((np.linalg.norm(d3[v].mean(0)), b, d3[v].mean(0)) for b, v in bones.items()), key=lambda t: -t[0])[:3]
+        pending.append(f"s={out[0]:.2g} " + " ".join(f"{b} {np.round(m * 1e3, 0)} um" for _, b, m in moved))
+        return out
+    newton._line_search = traced_search
+
+    settle_iterations = [0]
+    one = Incrementation(1.0, 1.0, 1e-3, 1.0, 3)
+    print(solver.run_step(dataclasses.replace(fm.step("settle the friction anchors", tmf0 + 1.0, scale), incrementation=one)).message)
+    settle_iterations[0] = iteration[0]
+    t0 = time.perf_counter()
+    summ = solver.run_step(dataclasses.replace(fm.step(f"+{args.dtmf:g} N", tmf0 + 1.0 + args.dtmf, scale), incrementation=one))
+    grf = fm.grf(solver.reactions())
+    print(f"{summ.message}; {time.perf_counter() - t0:.1f} s; from TMF {tmf0:.1f} N: GRF {np.round(grf, 1)} N")
+
+
+if __name__ == "__main__":
+    main()
