@@ -59,6 +59,9 @@ def main() -> None:
     bones = fm.landmarks.bone_nodes
 
     def report(rec):
+        if pending:  # the converged iteration's line search (no status check follows it)
+            log.append(" ".join(pending))
+            pending.clear()
         print(f"{rec.step}: {rec.iterations} iterations, {'converged' if rec.converged else 'cut back'} {rec.reason[:100]}")
         for k, (r, n) in enumerate(zip(rec.residuals, rec.residual_nodes)):
             print(f"  it {k + 1:2d}  |R|max {r:8.2e} N at node {n:5d} {np.round(fm.model.nodes[n], 1)}  {log[k] if k < len(log) else ''}")
