@@ -30,6 +30,7 @@ def main() -> None:
     ap.add_argument("--dtmf", type=float, default=300.0, help="the increment, N of TMF")
     ap.add_argument("--fd-at", type=int, default=None, help="check every tangent at this iteration of the increment")
     ap.add_argument("--consistent", action="store_true", help="the consistent (unsymmetric) friction tangent")
+    ap.add_argument("--timing", action="store_true", help="first time one evaluation (forces and tangent) of each part at the state")
     args = ap.parse_args()
 
     import meshio
@@ -121,6 +122,22 @@ def main() -> None:
         pending.append(f"s={out[0]:.2g} " + " ".join(f"{b} {np.round(m * 1e3, 0)} um" for _, b, m in moved))
         return out
     newton._line_search = traced_search
+
+    if args.timing:
+        system.hook("begin_increment", u0)
+        spent = {}
+        for _ in range(3):
+            t = time.perf_counter()
+            system.asm._assemble(u0, True, False)
+            spent["solids + trusses"] = spent.get("solids + trusses", 0.0) + (time.perf_counter() - t) / 3
+            for c in system.contributions:
+                name = getattr(getattr(c, "pair", None), "name", type(c).__name__)
+                t = time.perf_counter()
+                c.evaluate(u0, True)
+                spent[name] = spent.get(name, 0.0) + (time.perf_counter() - t) / 3
+        joints = sum(v for k, v in spent.items() if k not in ("solids + trusses", "FOOT_PAD", "CableSet"))
+        print(f"one evaluation at the state (mean of 3): solids + trusses {spent['solids + trusses']:.3f} s, "
+              f"pad {spent.get('FOOT_PAD', 0.0):.3f} s, the other contact pairs {joints:.3f} s, cables {spent.get('CableSet', 0.0):.3f} s")
 
     settle_iterations = [0]
     one = Incrementation(1.0, 1.0, 1e-3, 1.0, 3)
