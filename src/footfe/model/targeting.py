@@ -81,8 +81,8 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
         else:
             nxt = t1 + (target - g1) * (t1 - t0) / (g1 - g0)
         # unloading is cheap and safe (each trial continues from the last state); a far overshoot
-        # is not, but GRF / TMF varies by a few % over the foot's range (0.131-0.141 on the phantom
-        # from 0.3 to 4.7 kN), so the secant through the origin may reach far
+        # is not, but GRF / TMF changes by at most ~10 % over the foot's range (0.128 -> 0.118 from
+        # 1.2 to 4.9 kN on the coarse phantom), so the secant through the origin may reach far
         tmf = float(np.clip(nxt, 0.25 * t1, 6.0 * t1))
     return TargetingResult(hist[-1][0], grf, False, hist[1:],
                            f"GRF target not reached within {max_trials} trials (last {grf[2]:.1f} N)")

@@ -56,6 +56,7 @@ try:  # MKL's wheels exist for x86-64 only (pyproject.toml)
 except (ImportError, OSError):  # pragma: no cover - exercised on machines without MKL
     _PyPardisoSolver = None
 
+
 def coo_sum(mats: list) -> sp.coo_matrix:
     """Sum of sparse matrices with different patterns as one COO with duplicates: no sort and no
     merge (a chain of ``+`` costs O(n_rows) per term, and each CSR conversion a sort, which
