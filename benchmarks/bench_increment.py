@@ -1,8 +1,9 @@
 """One push-off increment from a `footfe run` results folder's converged state, iteration by
 iteration: the largest residual and its node, the contact points that changed status, the bones
 Newton's correction moves most, and (``--fd-at K``) each contribution's tangent against a central
-difference of its forces along iteration K's direction. The diagnostic behind the README's
-"Why the push-off's increments take 10-18 iterations".
+difference of its forces along iteration K's direction; ``--leak``: where the soft tissue passes
+the ankle moment into the fixed leg, with the J of the tets there. The diagnostics behind the
+README's "Why the push-off's increments take 10-18 iterations" and its mesh dependence.
 
     footfe run -o /tmp/run --case baseline
     python benchmarks/bench_increment.py /tmp/run --trial 1 --dtmf 300 --fd-at 10
@@ -31,6 +32,7 @@ def main() -> None:
     ap.add_argument("--fd-at", type=int, default=None, help="check every tangent at this iteration of the increment")
     ap.add_argument("--consistent", action="store_true", help="the consistent (unsymmetric) friction tangent")
     ap.add_argument("--timing", action="store_true", help="first time one evaluation (forces and tangent) of each part at the state")
+    ap.add_argument("--leak", action="store_true", help="first list where the soft tissue passes the ankle moment into the fixed leg")
     args = ap.parse_args()
 
     import meshio
@@ -123,6 +125,8 @@ def main() -> None:
         return out
     newton._line_search = traced_search
 
+    if args.leak:
+        leak_hot_spots(fm, u0)
     if args.timing:
         system.hook("begin_increment", u0)
         spent = {}
@@ -147,6 +151,38 @@ def main() -> None:
     summ = solver.run_step(dataclasses.replace(fm.step(f"+{args.dtmf:g} N", tmf0 + 1.0 + args.dtmf, scale), incrementation=one))
     grf = fm.grf(solver.reactions())
     print(f"{summ.message}; {time.perf_counter() - t0:.1f} s; from TMF {tmf0:.1f} N: GRF {np.round(grf, 1)} N")
+
+
+def leak_hot_spots(fm, u, top: int = 10) -> None:
+    """The SOFT_TISSUE block's moment about the ankle axis on the fixed tibia and fibula nodes
+    (results.load_path's "tibia_fibula" share of it), node by node, and the tets at the worst
+    nodes with their volume ratio J: tissue crushed between two bones shows as J << 1."""
+    from footfe.model.model import Model
+    from footfe.solver.assembly import Assembler
+
+    m, lm = fm.model, fm.landmarks
+    x = m.nodes + u.reshape(-1, 3)
+    leg = np.intersect1d(np.concatenate([lm.bone_nodes["tibia"], lm.bone_nodes["fibula"]]), fm.fixed_nodes)
+    soft = next(b for b in m.solid_blocks if b.name == "SOFT_TISSUE")
+    f = Assembler(Model(m.nodes, [soft], [], check_unreferenced=False)).assemble(u, tangent=False)[0].reshape(-1, 3)
+    r = x[leg] - lm["ankle_centre"]
+    mom = np.cross(r, f[leg]) @ lm.frame.lateral
+    order = np.argsort(-np.abs(mom))
+    print(f"soft tissue -> fixed leg: {mom.sum() / 1e3:.1f} N m over {len(leg)} nodes; the top {top} carry "
+          f"{mom[order[:top]].sum() / mom.sum():.0%}")
+    owner = np.full(m.n_nodes, "-", dtype=object)
+    for b, v in lm.bone_nodes.items():
+        owner[v] = b
+    e = soft.elements
+    def volume6(p):  # six times the tet's signed volume
+        return np.linalg.det(p[1:] - p[0])
+
+    for i in order[:3]:
+        n = leg[i]
+        print(f"  node {n}: {mom[i] / 1e3:.2f} N m, force {np.round(f[n], 1)} N")
+        for t in np.flatnonzero((e == n).any(axis=1)):
+            J = volume6(x[e[t]]) / volume6(m.nodes[e[t]])
+            print(f"    tet {t}: J {J:.3f}, nodes on {list(owner[e[t]])}")
 
 
 if __name__ == "__main__":
