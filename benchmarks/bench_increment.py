@@ -58,7 +58,8 @@ def main() -> None:
         st = np.load(cdir / "state.npz")
         u0, tmf0 = st["u"], float(st["tmf"])
     opts = dataclasses.replace(solver_options(cfg), stabilize=None)
-    log: list[str] = []
+    log: list[str] = []  # per iteration of the increment being solved
+    pending: list[str] = []  # this iteration's entries until its status check
     bones = fm.landmarks.bone_nodes
 
     def report(rec):
@@ -73,7 +74,10 @@ def main() -> None:
     solver = newton.NewtonSolver(fm.model, opts, contributions=fm.contributions(), u0=u0, on_increment=report)
     solver.f_prev = fm.loads(tmf0, scale).vector(fm.model.n_dof)
     system = solver.system
-    pending: list[str] = []
+    # (name, evaluate(u, tangent) -> (f, K)) of every part of the system, for --fd-at and --timing
+    parts = [("solids + trusses", lambda v, t: system.asm._assemble(v, t, False)[:2])]
+    parts += [(getattr(getattr(c, "pair", None), "name", type(c).__name__), lambda v, t, c=c: c.evaluate(v, t)[:2])
+              for c in system.contributions]
     for c in system.contributions:
         if hasattr(c, "pair") and hasattr(c, "status_changes"):
             def counted(closure_only=False, c=c, orig=c.status_changes):
@@ -94,9 +98,6 @@ def main() -> None:
 
     def fd_check(u, d):
         eps = 1e-4 / max(float(np.abs(d).max()), 1e-30)
-        parts = [("solids + trusses", lambda v, t: system.asm._assemble(v, t, False)[:2])]
-        parts += [(getattr(getattr(c, "pair", None), "name", type(c).__name__), lambda v, t, c=c: c.evaluate(v, t)[:2])
-                  for c in system.contributions]
         for name, ev in parts:
             _, K = ev(u, True)
             if K is None:
@@ -112,7 +113,7 @@ def main() -> None:
 
     def traced_search(system_, u, delta, free, *a, **k):
         iteration[0] += 1
-        if args.fd_at is not None and iteration[0] == args.fd_at + settle_iterations[0]:
+        if args.fd_at is not None and settle_iterations[0] is not None and iteration[0] == args.fd_at + settle_iterations[0]:
             d = np.zeros_like(u)
             d[free] = delta
             fd_check(u.copy(), d)
@@ -129,21 +130,17 @@ def main() -> None:
         leak_hot_spots(fm, u0)
     if args.timing:
         system.hook("begin_increment", u0)
-        spent = {}
+        spent = dict.fromkeys([name for name, _ in parts], 0.0)
         for _ in range(3):
-            t = time.perf_counter()
-            system.asm._assemble(u0, True, False)
-            spent["solids + trusses"] = spent.get("solids + trusses", 0.0) + (time.perf_counter() - t) / 3
-            for c in system.contributions:
-                name = getattr(getattr(c, "pair", None), "name", type(c).__name__)
+            for name, ev in parts:
                 t = time.perf_counter()
-                c.evaluate(u0, True)
-                spent[name] = spent.get(name, 0.0) + (time.perf_counter() - t) / 3
+                ev(u0, True)
+                spent[name] += (time.perf_counter() - t) / 3
         joints = sum(v for k, v in spent.items() if k not in ("solids + trusses", "FOOT_PAD", "CableSet"))
         print(f"one evaluation at the state (mean of 3): solids + trusses {spent['solids + trusses']:.3f} s, "
               f"pad {spent.get('FOOT_PAD', 0.0):.3f} s, the other contact pairs {joints:.3f} s, cables {spent.get('CableSet', 0.0):.3f} s")
 
-    settle_iterations = [0]
+    settle_iterations = [None]  # the settling increment's iterations, once done (--fd-at counts after them)
     one = Incrementation(1.0, 1.0, 1e-3, 1.0, 3)
     print(solver.run_step(dataclasses.replace(fm.step("settle the friction anchors", tmf0 + 1.0, scale), incrementation=one)).message)
     settle_iterations[0] = iteration[0]
