@@ -83,7 +83,7 @@ def main() -> None:
             def counted(closure_only=False, c=c, orig=c.status_changes):
                 n = orig(closure_only)
                 if n and not closure_only:
-                    pending.append(f"{c.pair.name}:{n}")
+                    pending.append(f"{c.pair.name}:{n} ({orig(True)} opened or closed)")
                 return n
             c.status_changes = counted
     hook = system.hook

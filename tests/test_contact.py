@@ -266,10 +266,49 @@ def test_contact_tangent_equals_central_difference_of_contact_forces(small_slidi
     assert err <= 1e-5, err
 
 
+def test_rounded_return_map_is_c1_and_its_derivatives_are_central_differences():
+    """The rounded stick/slip law: the sharp law outside the band (L -+ w/2), at most w / 8 below
+    it inside, continuous slopes across both band edges, and D = dtau/dg_T, dtau/dp equal to
+    central differences (to 1e-7) in and out of the band."""
+    from footfe.contact.friction import return_map
+
+    mu, kt, p, rnd = 0.4, 20.0, 2.0, 0.3
+    L, w = mu * p, rnd * mu * p
+    rng = np.random.default_rng(0)
+    d = rng.normal(size=3)
+    d /= np.linalg.norm(d)
+    t = np.linspace(0.5 * L, 1.5 * L, 401)
+    g = (t / kt)[:, None] * d[None]
+    sharp = return_map(g, np.full(len(t), p), mu, kt)
+    r = return_map(g, np.full(len(t), p), mu, kt, rounding=rnd)
+    tm, ts = np.linalg.norm(r.tau, axis=1), np.linalg.norm(sharp.tau, axis=1)
+    out = np.abs(t - L) > 0.5 * w + 1e-12
+    assert np.allclose(tm[out], ts[out], rtol=1e-12) and np.all(ts - tm >= -1e-12)
+    assert (ts - tm).max() == pytest.approx(w / 8, rel=1e-3)
+    slope = np.gradient(tm, t)  # in the slip direction: 1 in stick, 0 in slip, no jump in between
+    assert np.abs(np.diff(slope)).max() < 5 * (t[1] - t[0]) / w
+    # derivatives at random points, a third in the band
+    n = 30
+    gs = rng.normal(size=(n, 3))
+    mag = np.where(np.arange(n) % 3 == 0, L + w * (rng.random(n) - 0.5) * 0.9, L * (0.3 + 1.4 * rng.random(n)))
+    gs *= (mag / kt / np.linalg.norm(gs, axis=1))[:, None]
+    ps = np.full(n, p)
+    r = return_map(gs, ps, mu, kt, rounding=rnd)
+    assert (np.abs(np.linalg.norm(r.tau, axis=1) - mag) > 1e-9).sum() >= n // 3  # some rounded
+    e = 1e-7
+    for j in range(3):
+        dg = np.zeros((n, 3))
+        dg[:, j] = e
+        fd = (return_map(gs + dg, ps, mu, kt, rnd).tau - return_map(gs - dg, ps, mu, kt, rnd).tau) / (2 * e)
+        assert np.allclose(r.D[:, :, j], fd, atol=1e-6 * kt)
+    fd = (return_map(gs, ps + e, mu, kt, rnd).tau - return_map(gs, ps - e, mu, kt, rnd).tau) / (2 * e)
+    assert np.allclose(r.dtau_dp, fd, atol=1e-6)
+
+
 @pytest.mark.parametrize("formulation,small_sliding", [("NODE TO SURFACE", False), ("NODE TO SURFACE", True),
                                                         ("SURFACE TO SURFACE", False)])
-@pytest.mark.parametrize("slide", [5e-4, 5e-2])  # sticking / slipping
-def test_consistent_friction_tangent_equals_central_difference(formulation, small_sliding, slide):
+@pytest.mark.parametrize("slide,rounding", [(5e-4, 0.0), (5e-2, 0.0), (3e-2, 0.8)])  # sticking / slipping / rounded
+def test_consistent_friction_tangent_equals_central_difference(formulation, small_sliding, slide, rounding):
     """With ``tangent='consistent'`` the frictional pair's tangent is the derivative of its forces,
     the tangent plane's rotation with a tilted, bent master included (without it: 4-8 % off)."""
     import dataclasses
@@ -278,7 +317,7 @@ def test_consistent_friction_tangent_equals_central_difference(formulation, smal
     from footfe.contact.verification import joint_model
 
     m = joint_model(gap0=0.2, gap1=0.6, law=Hard(stiffness=50.0))
-    inter = Interaction("F", Hard(stiffness=50.0), Coulomb(0.3, stick_slope=20.0, tangent="consistent"))
+    inter = Interaction("F", Hard(stiffness=50.0), Coulomb(0.3, stick_slope=20.0, tangent="consistent", rounding=rounding))
     pair = dataclasses.replace(m.contact_pairs[0], interaction=inter, small_sliding=small_sliding, formulation=formulation)
     c = NodeToSurface(m, pair)
     up = m.nodes[:, 2] > 1.0 + 1e-9
@@ -297,7 +336,11 @@ def test_consistent_friction_tangent_equals_central_difference(formulation, smal
     u = (u + rng.normal(scale=2e-3, size=u.shape)).ravel()
     f, K, sym = c.evaluate(u, True)
     status = c._last["status"]
-    assert not sym and (status == (STICK if slide < 1e-3 else SLIP)).sum() >= 0.8 * (status > 0).sum() > 0
+    if rounding:  # some points on the rounded transition: traction below both the trial and mu p
+        tau = np.linalg.norm(c._last["tau"], axis=1)
+        L = 0.3 * c._last["p"]
+        assert ((tau > (1 - rounding / 2) * L) & (tau < L * (1 - 1e-9)) & (status == STICK)).sum() > 0
+    assert not sym and (rounding or (status == (STICK if slide < 1e-3 else SLIP)).sum() >= 0.8 * (status > 0).sum() > 0)
     v = rng.normal(size=u.size)
     e = 1e-7
     fd = (c.evaluate(u + e * v, False)[0] - c.evaluate(u - e * v, False)[0]) / (2 * e)

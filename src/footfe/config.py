@@ -66,6 +66,14 @@ class PadConfig(_Strict):
 
 class FrictionConfig(_Strict):
     mu: float = Field(0.6, ge=0, le=2.0, description="skin-pad Coulomb friction coefficient (0.6 as in Cheung et al. 2005, J Biomech 38:1045)")
+    tangent: Literal["symmetric", "consistent"] = Field("consistent", description=(
+        "friction's Newton tangent: 'consistent' (the derivative, unsymmetric: LU) or 'symmetric' "
+        "(without the pressure coupling of slipping points: Cholesky-able, but on the push-off the "
+        "toes' slipping skin then swings period-2 and increments end on the force-norm criterion)"))
+    rounding: float = Field(0.2, ge=0, lt=1, description=(
+        "width of the rounded stick/slip transition, a fraction of mu p: the traction is at most "
+        "rounding / 8 x mu p below Coulomb's sharp law there, and Newton no longer sees skin points "
+        "flip between stick and slip every iteration; 0: sharp"))
 
 
 class CaseConfig(_Strict):
@@ -103,6 +111,10 @@ class SolverConfig(_Strict):
         "ABAQUS's *SOLUTION TECHNIQUE: 'full newton' factorises the tangent every iteration; "
         "'quasi-newton' (FEBio's BFGS) once per increment, then BFGS updates"))
     reform_kernel: int = Field(8, ge=1, description="quasi-newton: BFGS updates before the tangent is formed again")
+    line_search: bool | None = Field(None, description=(
+        "energy line search on each Newton correction; null: ABAQUS's default (*CONTROLS: off for full "
+        "Newton, on for quasi-Newton). On the push-off it cut the toes' corrections to 0.2-0.45 and "
+        "doubled the iterations (a 600 N increment: 21 with it, 10 without)"))
     residual_tol: float = Field(5e-3, gt=0)
     displacement_tol: float = Field(1e-2, gt=0)
     force_norm_tol: float | None = Field(5e-3, gt=0, lt=0.1, description=(

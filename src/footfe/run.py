@@ -283,7 +283,8 @@ def solver_options(cfg: Config):
                          divergence_checks=c.divergence_checks, easy_iterations=c.easy_iterations,
                          backend=c.backend, technique=c.technique, reform_kernel=c.reform_kernel,
                          n_threads=c.threads, stabilize=c.stabilize,
-                         stall_increments=c.stall_increments)
+                         stall_increments=c.stall_increments,
+                         line_search=(c.technique == "quasi-newton") if c.line_search is None else c.line_search)
 
 
 def run(cfg: Config, out: Path | None = None, resume: bool = False, overwrite: bool = False,

@@ -26,6 +26,16 @@ the derivative of the contact forces (tests/test_contact.py checks it against ce
 differences). At increment end a slipping node's anchor moves to x_s - (mu p / k_t) s, so the
 next increment starts from the elastic slip.
 
+``rounding`` delta > 0 rounds the stick/slip kink: with t = |tau*| and L = mu p, the traction's
+magnitude is t below L - w/2, L above L + w/2 and t - (t - L + w/2)^2 / (2 w) between (w = delta L),
+so its slope in the slip direction falls continuously from k_t to 0 and the return map is C1. A
+point on the kink otherwise flips between stick and slip every Newton iteration (measured on the
+push-off: the hallux's and second toe's distal phalanges swinging +-35 um sideways each iteration,
+11 skin points trading stick for slip, the residual stuck at 1.4 N). The traction differs from the
+sharp law by at most w / 8 (at t = L); a slipping point's anchor then moves to the elastic slip
+(L + w/2) / k_t, where the rounded law gives exactly L, so an increment starts where the last
+one ended.
+
 >>> import numpy as np
 >>> r = return_map(np.array([[1e-3, 0, 0], [1.0, 0, 0]]), np.array([1.0, 1.0]), 0.5, 100.0)
 >>> r.tau[:, 0].round(3).tolist(), r.slip.tolist()
@@ -50,10 +60,14 @@ class Coulomb:
     mu: float
     stick_slope: float | None = None
     tangent: str = "symmetric"
+    #: width of the rounded stick/slip transition, a fraction of mu p (see the module docstring); 0: sharp
+    rounding: float = 0.0
 
     def __post_init__(self):
         if not (np.isfinite(self.mu) and self.mu >= 0):
             raise ModelError(f"friction coefficient mu must be >= 0, got {self.mu}")
+        if not 0 <= self.rounding < 1:
+            raise ModelError(f"friction rounding (a fraction of mu p) must be in [0, 1), got {self.rounding}")
         if self.stick_slope is not None and not self.stick_slope > 0:
             raise ModelError(f"stick slope (CalculiX *FRICTION 2nd value) must be > 0 MPa/mm, got {self.stick_slope}")
         if self.tangent not in ("symmetric", "consistent"):
@@ -68,18 +82,41 @@ class ReturnMap:
     dtau_dp: np.ndarray  # (n, 3)
 
 
-def return_map(gT: np.ndarray, p: np.ndarray, mu: float, kt) -> ReturnMap:
-    """Vectorised Coulomb return mapping of tangential slips ``gT`` (n, 3); ``kt`` scalar or (n,)."""
+def return_map(gT: np.ndarray, p: np.ndarray, mu: float, kt, rounding: float = 0.0) -> ReturnMap:
+    """Vectorised Coulomb return mapping of tangential slips ``gT`` (n, 3); ``kt`` scalar or (n,);
+    ``rounding``: the stick/slip kink's rounding width, a fraction of mu p (0: sharp).
+
+    >>> import numpy as np
+    >>> g = np.array([[0.7, 0, 0], [1.0, 0, 0], [1.3, 0, 0]])  # trial tractions 0.7, 1.0, 1.3 MPa
+    >>> r = return_map(g, np.ones(3), 1.0, 1.0, rounding=0.4)  # L = 1 MPa, rounded over 0.8-1.2
+    >>> (-r.tau[:, 0]).round(4).tolist(), r.slip.tolist()  # 1 - 0.4 / 8 at the kink
+    ([0.7, 0.95, 1.0], [False, False, True])
+    """
     kt = np.broadcast_to(np.asarray(kt, float), p.shape)
     trial = -kt[:, None] * gT
     nt = np.linalg.norm(trial, axis=1)
     limit = mu * np.maximum(p, 0.0)
-    slip = nt > limit * (1 + 1e-12)
+    w = rounding * limit
     ng = np.linalg.norm(gT, axis=1)
     s = np.where(ng[:, None] > 0, gT / np.where(ng > 0, ng, 1.0)[:, None], 0.0)
-    tau = np.where(slip[:, None], -limit[:, None] * s, trial)
-    ratio = np.where(slip, limit / np.where(ng > 0, ng, 1.0), kt)
+    slip = nt > (limit + 0.5 * w) * (1 + 1e-12)
+    band = ~slip & (w > 0) & (nt > limit - 0.5 * w)
+    # traction magnitude tm(t, L), its slopes dtm/dt and dtm/dL (stick: t, 1, 0; slip: L, 0, 1)
+    tm = np.where(slip, limit, nt)
+    dt_ = np.where(slip, 0.0, 1.0)
+    dL = np.where(slip, 1.0, 0.0)
+    if band.any():
+        b = np.flatnonzero(band)
+        wb, c = w[b], nt[b] - limit[b] + 0.5 * w[b]  # c in (0, w)
+        tm[b] = nt[b] - c * c / (2.0 * wb)
+        dt_[b] = 1.0 - c / wb
+        # w = rounding L: d/dL of -c^2 / (2 rounding L), c = t - L (1 - rounding / 2)
+        dL[b] = c * (1.0 - 0.5 * rounding) / wb + c * c / (2.0 * wb * limit[b])
+    tau = np.where(slip[:, None] | band[:, None], -tm[:, None] * s, trial)
+    # dtau/dg_T = -k_t dtm/dt s s - (tm / |g|) (I - s s)  (stick: -k_t I)
+    ratio = np.where(slip | band, tm / np.where(ng > 0, ng, 1.0), kt)
     D = -ratio[:, None, None] * np.eye(3)[None]
-    D[slip] += ratio[slip, None, None] * np.einsum("ni,nj->nij", s[slip], s[slip])
-    dtau_dp = np.where(slip[:, None], -mu * s, 0.0)
+    soft = slip | band
+    D[soft] += (ratio[soft] - kt[soft] * dt_[soft])[:, None, None] * np.einsum("ni,nj->nij", s[soft], s[soft])
+    dtau_dp = -mu * dL[:, None] * s
     return ReturnMap(tau, slip, D, dtau_dp)

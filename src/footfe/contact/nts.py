@@ -575,7 +575,7 @@ class NodeToSurface:
             nc = n[ci]
             P = np.eye(3)[None] - np.einsum("ni,nj->nij", nc, nc)
             gT = np.einsum("nij,nj->ni", P, xs[ci] - xa)
-            rm = return_map(gT, p[ci], self.friction.mu, self.kt[ci])
+            rm = return_map(gT, p[ci], self.friction.mu, self.kt[ci], self.friction.rounding)
             tau[ci] = rm.tau
             status[ci] = np.where(rm.slip, SLIP, STICK)
             if self.plane is None:
@@ -592,8 +592,9 @@ class NodeToSurface:
                 ww = -Wc[:, None, None] * wT[:, :, None] * wT[:, None, :]
                 KT = ww[:, :, None, :, None] * (rm.D @ P)[:, None, :, None, :]
                 mats.append(_scatter(el_t, KT.reshape(m, 3 * k, 3 * k), self.n_dof))
-                if self.friction.tangent == "consistent" and rm.slip.any():
-                    s_ = np.flatnonzero(rm.slip)
+                coupled = np.abs(rm.dtau_dp).sum(axis=1) > 0  # slipping, or on the rounded transition
+                if self.friction.tangent == "consistent" and coupled.any():
+                    s_ = np.flatnonzero(coupled)
                     # d f_T / d u through p(h): rows friction element dofs, cols normal element dofs
                     Rw = (wT[s_, :, None] * rm.dtau_dp[s_][:, None, :]).reshape(len(s_), -1)
                     Gc = Gn[s_].reshape(len(s_), -1)
@@ -686,8 +687,8 @@ class NodeToSurface:
             xp = xs - np.where(np.isfinite(pr.gap), pr.gap, 0.0)[:, None] * pr.normal
             if fresh_stick.any():  # anchored at the current point during the increment
                 tri[fresh_stick], bary[fresh_stick] = self._anchor_from_points(xp[fresh_stick], x)
-            if slip.any():  # new anchor: the elastic slip mu p / k_t back along -slip direction
-                pts = xp[slip] + last["tau"][slip] / self.kt[slip][:, None]
+            if slip.any():  # new anchor: the elastic slip mu p / k_t (rounded: (1 + rounding / 2) x) back along -slip
+                pts = xp[slip] + (1.0 + 0.5 * self.friction.rounding) * last["tau"][slip] / self.kt[slip][:, None]
                 tri[slip], bary[slip] = self._anchor_from_points(pts, x)
             self.anchor_tri, self.anchor_bary = tri, bary
         self.status_conv = status.copy()

@@ -576,7 +576,7 @@ def build_foot_model(foot, pad, cfg: Config) -> FootModel:
         # facet each crossing moves 1/7 of the force and the residual falls to 1e-5 N in 7-8
         # (measured on the coarse phantom, benchmarks/bench_pushoff.py: 244 s instead of 533 s)
         pairs.append(ContactPair("FOOT_PAD", "PLANTAR_SKIN", "PAD_TOP",
-                                 Interaction("SKIN_PAD", Hard(), Coulomb(cfg.friction.mu)), adjust=PAD_ADJUST,
+                                 Interaction("SKIN_PAD", Hard(), Coulomb(cfg.friction.mu, tangent=cfg.friction.tangent, rounding=cfg.friction.rounding)), adjust=PAD_ADJUST,
                                  formulation="SURFACE TO SURFACE"))
     # nodes that only belonged to removed joint-bridging tissue carry nothing: hold them
     used = np.zeros(len(nodes), bool)

@@ -22,6 +22,8 @@ its first (``stall_increments``) stops with a report rather than crawl.
 
 from __future__ import annotations
 
+import dataclasses
+
 import time
 from dataclasses import dataclass, field, replace
 from typing import Callable
@@ -429,8 +431,11 @@ class NewtonSolver:
         """The first increment with SolverOptions.stabilize: solved held by springs to its start, then
         again at the same load with the springs released in three decades (a homotopy: the
         mechanism's state can lie far from where the springs held it) and then without them, each
-        solve from the last, so the accepted state is an equilibrium. Returns like _increment."""
+        solve from the last, so the accepted state is an equilibrium. Returns like _increment.
+        Always with the line search: released, the mechanism moves far from where the springs held
+        it (on the push-off without it: 3 cutbacks of 33-42 iterations each, then a 0.3 % increment)."""
         system = self.system
+        opt = dataclasses.replace(opt, line_search=True)
         # one isotropic spring per node (its stiffest direction), so that a node whose own
         # direction is the mechanism's still gets one
         k_node = np.abs(self.asm.assemble(u, tangent=True)[1].diagonal()).reshape(-1, 3).max(axis=1)
