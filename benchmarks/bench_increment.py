@@ -9,7 +9,7 @@ README's "Why the push-off's increments take 10-18 iterations" and its mesh depe
     python benchmarks/bench_increment.py /tmp/run --trial 1 --dtmf 300 --fd-at 10
 
 The folder's mesh is reused. A fresh solver carries no friction history, so a 1 N increment
-first settles the stick anchors at the state; ``--consistent`` uses the consistent friction tangent.
+first settles the stick anchors at the state; ``--consistent`` forces the consistent friction tangent whatever the folder's config says.
 """
 
 from __future__ import annotations
@@ -47,7 +47,7 @@ def main() -> None:
     foot, pad = prepare_meshes(cfg, args.run, print)
     if args.consistent:
         coulomb = build.Coulomb
-        build.Coulomb = lambda mu, *a, **k: coulomb(mu, *a, tangent="consistent", **k)
+        build.Coulomb = lambda mu, *a, **k: coulomb(mu, *a, **{**k, "tangent": "consistent"})
     fm = build.build_foot_model(foot, pad, cfg)
     scale = next(c.muscle_scale for c in cfg.loading.cases if c.name == args.case) or None
     cdir = args.run / args.case

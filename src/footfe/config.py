@@ -121,7 +121,10 @@ class SolverConfig(_Strict):
         "after 9 iterations an increment is also accepted when ||R||_2 <= this x ||loads and reactions||_2 "
         "(ANSYS's force criterion, 0.5 % there too): a skin point cycling on the stick/slip boundary "
         "leaves ~0.1 N that ABAQUS's 0.02 q (~0.01 N here) never accepts; null: ABAQUS's criteria only"))
-    max_iterations: int = Field(25, ge=2)
+    max_iterations: int = Field(16, ge=2, description=(
+        "Newton iterations before an increment is cut back (ABAQUS's I_C, 16): with the consistent "
+        "friction tangent the push-off's increments converge in 3-11, and one that has not by 16 "
+        "was cycling (measured: residual 0.3-2 N from iteration 3 to 25)"))
     divergence_checks: int = Field(3, ge=1, description="consecutive residual increases taken as divergence")
     easy_iterations: int = Field(12, ge=1, description="increments converging in at most this many iterations (twice in a row) grow x1.5")
     initial_increment: float = Field(0.05, gt=0, le=1, description="first increment of each TMF trial, fraction of the step")
