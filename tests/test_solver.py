@@ -457,3 +457,26 @@ def test_free_block_keeps_its_pattern_when_contact_couplings_vanish_and_grows_fo
     part._set_pattern(keys)
     assert np.array_equal(indptr, part.indptr) and np.array_equal(indices, part.indices)
     assert np.array_equal(base_pos, part.base_pos)
+
+
+def test_an_increment_leaving_a_small_remnant_of_the_step_takes_it_too():
+    """A bar pulled in increments of 0.45 of the step: the second would leave 0.1 (under a quarter
+    of itself), so it runs to the end (0.45, 1.0); without the stretch the step takes a third
+    increment for the remnant (0.45, 0.9, 1.0). The solution is the same: F L / (E A)."""
+    from footfe.materials.truss import TrussElastic
+    from footfe.model.model import TrussBlock
+
+    L, E, A, F = 100.0, 260.0, 18.4, 50.0
+    bar = TrussBlock("bar", np.array([[0, 1]]), TrussElastic(E), A)
+    bc = Boundary(np.array([0, 0, 0, 1, 1]), np.array([0, 1, 2, 1, 2]), np.zeros(5))
+    step = Step("pull", bc, NodalLoads(np.array([3]), np.array([F])), Incrementation(0.45, 1.0, 1e-3, 1.0))
+    ends = {}
+    for stretch in (0.25, 0.0):
+        recs = []
+        model = Model(np.array([[0, 0, 0], [L, 0, 0.0]]), [], [bar], steps=[step])
+        sol = solve(model, SolverOptions(stretch=stretch, check_constraints=False), on_increment=recs.append)
+        assert sol.converged
+        ends[stretch] = [round(r.time, 9) for r in recs if r.converged]
+        # at ~1 % strain the large-deformation truss is within 1 % of the small-strain F L / (E A)
+        assert sol.u[1, 0] == pytest.approx(F * L / (E * A), rel=1e-2)
+    assert ends == {0.25: [0.45, 1.0], 0.0: [0.45, 0.9, 1.0]}, ends

@@ -57,6 +57,7 @@ class SolverOptions:
     divergence_checks: int = 2  # consecutive residual increases that count as divergence (ABAQUS: 2)
     easy_iterations: int = 5
     growth: float = 1.5
+    stretch: float = 0.25  # an increment leaving less than this x itself of the step takes the rest too
     cutback: float = 0.25
     line_search: bool = True
     # without the line search, an increment that was cut back is retried with it until one
@@ -373,6 +374,10 @@ class NewtonSolver:
                 summ.message = f"step {step.name!r}: maximum number of increments ({inc.max_increments}) reached at time {t:g}/{T:g}"
                 break
             dt = min(dt, T - t, inc.maximum)
+            if 0 < T - t - dt < opt.stretch * dt and T - t <= inc.maximum:
+                # a remnant this small would cost a whole increment's iterations (the push-off: 7
+                # for the last 3 % of a TMF trial): take it with this one
+                dt = T - t
             frac = (t + dt) / T
             f_ext = f_start + (f_end - f_start) * frac
             uc_target = vals_start + (vals_end - vals_start) * frac
