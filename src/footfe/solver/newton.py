@@ -256,8 +256,12 @@ class _Partition:
             data = np.zeros(len(self.keys))
             data[self.base_pos] = base
             return sp.csc_matrix((data, self.indices, self.indptr), shape=(self.nf, self.nf))
-        E = extra.tocoo()
-        r, c = self.newpos[E.row], self.newpos[E.col]
+        # summed first (SciPy's C++ CSR conversion): the contacts' element blocks overlap, on the
+        # foot 3.3M entries on 0.36M positions, and mapping them one by one took 0.22 s an iteration
+        E = extra.tocsr()
+        E.sum_duplicates()
+        rows = np.repeat(np.arange(E.shape[0]), np.diff(E.indptr))
+        r, c = self.newpos[rows], self.newpos[E.indices]
         keep = (r >= 0) & (c >= 0)
         ekeys = c[keep] * self.nf + r[keep]
         pos = np.searchsorted(self.keys, ekeys)
