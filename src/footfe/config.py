@@ -72,8 +72,8 @@ class FrictionConfig(_Strict):
         "toes' slipping skin then swings period-2 and increments end on the force-norm criterion)"))
     rounding: float = Field(0.2, ge=0, lt=1, description=(
         "width of the rounded stick/slip transition, a fraction of mu p: the traction is at most "
-        "rounding / 8 x mu p below Coulomb's sharp law there, and Newton no longer sees skin points "
-        "flip between stick and slip every iteration; 0: sharp"))
+        "rounding / 8 x mu p below Coulomb's sharp law there, and Newton's tangent no longer jumps "
+        "as a skin point crosses the kink (a 700 N push-off increment: 6 iterations instead of 7); 0: sharp"))
 
 
 class CaseConfig(_Strict):

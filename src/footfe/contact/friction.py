@@ -28,11 +28,12 @@ next increment starts from the elastic slip.
 
 ``rounding`` delta > 0 rounds the stick/slip kink: with t = |tau*| and L = mu p, the traction's
 magnitude is t below L - w/2, L above L + w/2 and t - (t - L + w/2)^2 / (2 w) between (w = delta L),
-so its slope in the slip direction falls continuously from k_t to 0 and the return map is C1. A
-point on the kink otherwise flips between stick and slip every Newton iteration (measured on the
-push-off: the hallux's and second toe's distal phalanges swinging +-35 um sideways each iteration,
-11 skin points trading stick for slip, the residual stuck at 1.4 N). The traction differs from the
-sharp law by at most w / 8 (at t = L); a slipping point's anchor then moves to the elastic slip
+so its slope in the slip direction falls continuously from k_t to 0 and the return map is C1:
+Newton's tangent no longer jumps by k_t in the slip direction as a point crosses the kink
+(measured on the push-off with the consistent tangent: a 700 N increment from 4.7 kN in 6
+iterations instead of 7; the period-2 swing of the toes seen there with the symmetric tangent is
+that tangent's, and rounding alone does not remove it). The traction differs from the sharp law
+by at most w / 8 (at t = L); a slipping point's anchor then moves to the elastic slip
 (L + w/2) / k_t, where the rounded law gives exactly L, so an increment starts where the last
 one ended.
 

@@ -22,8 +22,6 @@ its first (``stall_increments``) stops with a report rather than crawl.
 
 from __future__ import annotations
 
-import dataclasses
-
 import time
 from dataclasses import dataclass, field, replace
 from typing import Callable
@@ -451,7 +449,7 @@ class NewtonSolver:
         Always with the line search: released, the mechanism moves far from where the springs held
         it (on the push-off without it: 3 cutbacks of 33-42 iterations each, then a 0.3 % increment)."""
         system = self.system
-        opt = dataclasses.replace(opt, line_search=True)
+        opt = replace(opt, line_search=True)
         # one isotropic spring per node (its stiffest direction), so that a node whose own
         # direction is the mechanism's still gets one
         k_node = np.abs(self.asm.assemble(u, tangent=True)[1].diagonal()).reshape(-1, 3).max(axis=1)
