@@ -58,9 +58,10 @@ class SolverOptions:
     stretch: float = 0.25  # an increment leaving less than this x itself of the step takes the rest too
     cutback: float = 0.25
     line_search: bool = True
-    # without the line search, an increment that was cut back is retried with it until one
-    # converges: a full Newton step can cycle where a damped one does not (measured: the foot
-    # at TMF 14.5 N, a toe's skin point cycling at 0.85 N down to 7e-5 of the step)
+    # without the line search, a step that had to cut an increment back goes on with it: a full
+    # Newton step can cycle where a damped one does not (measured: the foot at TMF 14.5 N, a toe's
+    # skin point cycling at 0.85 N down to 7e-5 of the step; the standard foot's first increments,
+    # 16 iterations and a cutback each)
     line_search_on_cutback: bool = True
     # ABAQUS's *SOLUTION TECHNIQUE: "full newton" forms and factorises the tangent every iteration;
     # "quasi-newton" (FEBio's default, BFGS) factorises it at the start of each increment and then
@@ -367,7 +368,7 @@ class NewtonSolver:
         summ = StepSummary(step.name, converged=False, period=T)
         t, dt = 0.0, min(inc.initial, T)
         easy_streak = 0
-        retrying = False  # the last attempt was cut back
+        damped = False  # an increment of this step was cut back: the line search is on from then
         q_hist: list[float] = []
         last = None  # (change of u, size) of the step's last converged increment
         small, small_dt = 0, opt.stall_fraction * min(inc.initial, inc.maximum)
@@ -385,14 +386,14 @@ class NewtonSolver:
             uc_target = vals_start + (vals_end - vals_start) * frac
             rec = IncrementRecord(step.name, summ.increments + 1, t + dt, dt, 0, False)
             flux = np.union1d(dofs_c, np.flatnonzero(f_ext))
-            opt_i = replace(opt, line_search=True) if retrying and opt.line_search_on_cutback else opt
+            opt_i = replace(opt, line_search=True) if damped and opt.line_search_on_cutback else opt
             if opt.stabilize is not None and not any(r.converged for r in self.history):
                 u_new, ok, f_new = self._stabilised_increment(part, u, f_ext, dofs_c, uc_target, q_hist, rec, flux, opt)
             else:
                 u_pred = u + (dt / last[1]) * last[0] if opt.extrapolate and last is not None else None
                 u_new, ok, f_new = _increment(system, self.lin, part, u, f_ext, dofs_c, uc_target, q_hist, opt_i, rec,
                                               flux, u_pred)
-            retrying = not ok
+            damped = damped or not ok
             summ.iterations += rec.iterations
             self.history.append(rec)
             if self.on_increment:
