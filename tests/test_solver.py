@@ -480,3 +480,27 @@ def test_an_increment_leaving_a_small_remnant_of_the_step_takes_it_too():
         # at ~1 % strain the large-deformation truss is within 1 % of the small-strain F L / (E A)
         assert sol.u[1, 0] == pytest.approx(F * L / (E * A), rel=1e-2)
     assert ends == {0.25: [0.45, 1.0], 0.0: [0.45, 0.9, 1.0]}, ends
+
+
+def test_without_the_line_search_a_full_step_that_blows_the_residual_up_is_searched():
+    """newton._line_search with line_search=False: the full Newton step is taken unless its largest
+    residual exceeds SolverOptions.blowup x the iteration's starting one; then the energy search
+    runs. One DOF, internal force f(u) = u + 1e4 max(u - 1, 0)^2 (a contact stop at u = 1), load 2:
+    from u = 0 the linear tangent steps to u = 2 (residual 1e4 N against 2 N)."""
+    from footfe.solver.newton import _line_search
+
+    class Stop:
+        def __call__(self, u, tangent=True):
+            f = u + 1e4 * np.maximum(u - 1.0, 0.0) ** 2
+            return f, None
+
+    u, delta, free, f_ext = np.zeros(1), np.array([2.0]), np.array([0]), np.array([2.0])
+    R0 = f_ext - Stop()(u)[0]
+    s_full, f_full, _ = _line_search(Stop(), u, delta, free, f_ext, SolverOptions(line_search=False, blowup=None), R0)
+    assert s_full == 1.0 and abs(f_full[0] - 2.0) > 1e3
+    s, f, _ = _line_search(Stop(), u, delta, free, f_ext, SolverOptions(line_search=False, blowup=100.0), R0)
+    # the search's own acceptance (|delta . R| <= 0.8 of the start's): a shorter step that lowers the residual
+    assert s < 0.6 and abs(f_ext[0] - f[0]) <= 0.8 * abs(R0[0]), (s, f)
+    # a step that raises the residual less than blowup-fold is Newton's own: taken whole
+    s_ok, _, _ = _line_search(Stop(), u, np.array([1.02]), free, f_ext, SolverOptions(line_search=False, blowup=100.0), R0)
+    assert s_ok == 1.0

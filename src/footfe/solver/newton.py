@@ -58,6 +58,12 @@ class SolverOptions:
     stretch: float = 0.25  # an increment leaving less than this x itself of the step takes the rest too
     cutback: float = 0.25
     line_search: bool = True
+    # without the line search, a full Newton step whose largest residual exceeds this many times the
+    # iteration's starting one is searched anyway: Newton's good steps raise the residual a few
+    # times at most (the foot: up to x4), a lurch into a stiff contact by thousands (the foot's TMF
+    # trial 2, its 5th iteration: 2.4e3 -> 1.5e7 N, after which the increment crawled to its
+    # cutback at x0.4 per iteration). None: never
+    blowup: float | None = 100.0
     # without the line search, a step that had to cut an increment back goes on with it: a full
     # Newton step can cycle where a damped one does not (measured: the foot at TMF 14.5 N, a toe's
     # skin point cycling at 0.85 N down to 7e-5 of the step; the standard foot's first increments,
@@ -338,6 +344,7 @@ class NewtonSolver:
         self.summaries: list[StepSummary] = []
         self.f_int, _ = self.system(self.u, tangent=False)
         self.last_step: Step | None = None
+        self._part: _Partition | None = None
 
     @property
     def converged(self) -> bool:
@@ -360,7 +367,12 @@ class NewtonSolver:
         t0 = time.perf_counter()
         dofs_c, vals_end = _unique_bc(step)
         vals_start = u[dofs_c].copy()
-        part = _Partition(self.asm, dofs_c)
+        if self._part is None or not np.array_equal(self._part.fixed_dofs, dofs_c):
+            # kept while the prescribed DOFs are the same (the push-off's TMF trials), with the
+            # contact couplings its pattern has gathered: a fresh one re-adds them (143k keys on
+            # the coarse foot) and the first iteration of the step redoes the analysis
+            self._part = _Partition(self.asm, dofs_c)
+        part = self._part
         f_start = self.f_prev
         f_end = step.loads.vector(n)
         inc = step.incrementation
@@ -700,6 +712,7 @@ def _where_residual(system, rec: IncrementRecord) -> str:
 
 def _line_search(system, u, delta, free, f_ext, opt, R0_free, tangent: bool = True):
     """Energy line search along delta: find s in (0, 1] with |delta . R(u + s delta)| small.
+    Without ``opt.line_search``, the full step unless its residual blows up (``opt.blowup``).
 
     Returns (s, f_int, K) at the accepted point (K None without ``tangent``). Inverted trial states
     are halved away; if even s = 1/16 inverts elements, InvertedElementsError propagates (-> cutback).
@@ -720,7 +733,10 @@ def _line_search(system, u, delta, free, f_ext, opt, R0_free, tangent: bool = Tr
                 raise
     else:  # pragma: no cover
         raise InvertedElementsError(-1, "?")
-    if not opt.line_search or R0_free is None:
+    if R0_free is None:
+        return s, f, K
+    if not opt.line_search and (opt.blowup is None or s < 1.0
+                                or np.abs(f_ext[free] - f[free]).max() <= opt.blowup * np.abs(R0_free).max()):
         return s, f, K
     g0 = float(delta @ R0_free)
     g = float(delta @ (f_ext[free] - f[free]))
