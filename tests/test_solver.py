@@ -504,3 +504,35 @@ def test_without_the_line_search_a_full_step_that_blows_the_residual_up_is_searc
     # a step that raises the residual less than blowup-fold is Newton's own: taken whole
     s_ok, _, _ = _line_search(Stop(), u, np.array([1.02]), free, f_ext, SolverOptions(line_search=False, blowup=100.0), R0)
     assert s_ok == 1.0
+
+
+def test_a_monitor_stops_the_step_where_it_says_and_the_loads_are_the_fraction_reached():
+    """NewtonSolver.run_step(monitor=...): the monitor sees each converged increment's reactions;
+    once it names a step time (here where the support's reaction would reach 20 N of the 50 N
+    pull, from the reactions so far), the increments land on it and the step ends there,
+    converged, with the external loads (and reactions) at that fraction: u = 20 L / (E A)."""
+    from footfe.materials.truss import TrussElastic
+    from footfe.model.model import TrussBlock
+    from footfe.solver.newton import NewtonSolver
+
+    L, E, A, F = 100.0, 260.0, 18.4, 50.0
+    bar = TrussBlock("bar", np.array([[0, 1]]), TrussElastic(E), A)
+    bc = Boundary(np.array([0, 0, 0, 1, 1]), np.array([0, 1, 2, 1, 2]), np.zeros(5))
+    step = Step("pull", bc, NodalLoads(np.array([3]), np.array([F])), Incrementation(0.1, 1.0, 1e-3, 1.0))
+    model = Model(np.array([[0, 0, 0], [L, 0, 0.0]]), [], [bar], steps=[step])
+    seen = []
+
+    def monitor(t, rf):
+        seen.append((t, -rf[0, 0]))
+        return t * 20.0 / seen[-1][1]  # the reaction is linear in the load: where it is 20 N
+
+    recs = []
+    solver = NewtonSolver(model, SolverOptions(check_constraints=False), on_increment=recs.append)
+    summ = solver.run_step(step, monitor=monitor)
+    assert summ.converged and "stopped by its monitor" in summ.message
+    assert summ.time_reached == pytest.approx(0.4, rel=1e-9)
+    assert seen[0][1] == pytest.approx(0.1 * F, rel=1e-6)  # the reactions of the first increment
+    assert solver.f_prev[3] == pytest.approx(0.4 * F, rel=1e-12)
+    assert -solver.reactions()[0, 0] == pytest.approx(20.0, rel=1e-6)
+    assert solver.u[3] == pytest.approx(20.0 * L / (E * A), rel=1e-2)
+    assert [round(r.time, 9) for r in recs if r.converged][-1] == 0.4

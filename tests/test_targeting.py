@@ -8,6 +8,7 @@ reaction is a nonlinear, smaller-than-one fraction of their total force, as in t
 from dataclasses import dataclass
 
 import numpy as np
+import pytest
 
 from footfe.materials.ogden import Ogden
 from footfe.model.model import Boundary, Incrementation, Model, NodalLoads, SolidBlock, Step
@@ -43,55 +44,81 @@ class _Toy:
         return reactions[self.ground_nodes].sum(axis=0)  # as FootModel.grf
 
 
-def test_secant_trials_reach_the_target_grf_within_1_percent():
-    toy = _Toy()
-    solver = NewtonSolver(toy.model, SolverOptions())
+def test_the_monitored_trial_lands_the_grf_on_its_target_within_1_percent():
+    """One trial: the GRF monitor stops the step where the secant through its last two
+    increments puts the target, whatever the guess (the step runs towards 10 x it)."""
+    toy = _Toy(initial_increment=0.05)
+    recs = []
+    solver = NewtonSolver(toy.model, SolverOptions(), on_increment=recs.append)
     r = find_tmf(toy, solver, target=1.0, rel_tol=0.01, tmf0=0.5)
     assert r.converged, r.message
     assert abs(r.grf[2] - 1.0) <= 0.01
     tmf, grf = np.array(r.history).T
     assert 0.3 < grf[0] / tmf[0] < 0.9  # the ground takes only part of the load, as in the foot
-    assert len(r.history) <= 5
-    # the reported GRF is the solver's final state's
+    assert len(r.history) == 1 and tmf[0] > 0.5 * 1.5  # past the guess, in one trial
+    # the reported GRF is the solver's final state's, and the TMF the load it carries
     assert np.isclose(toy.grf(solver.reactions())[2], r.grf[2])
+    unit = toy.loads(1.0).vector(toy.model.n_dof)
+    assert np.isclose(solver.f_prev @ unit / (unit @ unit), r.tmf, rtol=1e-12)
+    # the first increment is the size it would have been in a step to the guess (0.05 x 0.5 N)
+    assert np.isclose(recs[0].dt * 10 * 0.5, 0.05 * 0.5, rtol=1e-9)
+
+
+def test_secant_trials_reach_the_target_grf_within_1_percent_without_the_monitor():
+    """The trials' own secant (through the last two converged increments) when the monitor lands
+    nothing: the target lies beyond the first trial's reach."""
+    toy = _Toy()
+    solver = NewtonSolver(toy.model, SolverOptions())
+    r = find_tmf(toy, solver, target=1.0, rel_tol=0.01, tmf0=0.05, reach=2.0)
+    assert r.converged, r.message
+    assert abs(r.grf[2] - 1.0) <= 0.01
+    assert 2 <= len(r.history) <= 4
+    assert np.isclose(r.history[0][0], 0.1)  # trial 1 ran to its reach, 2 x 0.05 N
 
 
 def test_a_failed_trial_reports_the_load_its_kept_state_carries():
     """A trial that stops part-way keeps its last converged increment: the TMF and GRF reported
-    are that state's, not the last converged trial's (which the displacement no longer shows)."""
+    are that state's, not the last converged trial's (which the displacement no longer shows).
+    A second search continues from the solver's state."""
     toy = _Toy()
     solver = NewtonSolver(toy.model, SolverOptions())
     first = find_tmf(toy, solver, target=10.0, rel_tol=0.01, tmf0=0.5, max_trials=1)
-    g1 = first.history[0][1]
-    toy.max_increments = 2  # the next trial (3 x 0.5 N, the clip) stops at half its load
+    (t1, g1), = first.history
+    assert np.isclose(t1, 5.0)  # the target is out of reach: trial 1 ran to 10 x its guess
+    toy.max_increments = 2  # the unloading trial to 1.5 N stops part-way
     r = find_tmf(toy, solver, target=10.0, rel_tol=0.01, tmf0=1.5, max_trials=1)
     assert not r.converged
-    reached = 0.5 + 0.5 * (1.5 - 0.5)
-    assert np.isclose(r.tmf, reached, rtol=1e-9), r.tmf
+    last = solver.summaries[-1]
+    reached = t1 + (1.5 - t1) * last.time_reached / last.period
+    assert 0 < last.time_reached < last.period
+    assert np.isclose(r.tmf, reached, rtol=1e-9), (r.tmf, reached)
     assert np.isclose(r.grf[2], toy.grf(solver.reactions())[2])
-    assert g1 < r.grf[2] < 3 * g1
+    assert r.grf[2] < g1
     assert f"TMF {reached:.1f} N" in r.message
 
 
 def test_a_later_trial_starts_with_the_increment_the_last_one_ended_on():
     """Trial 2 starts with the load increment (in N of TMF) trial 1 ended on, not with its own
-    step's initial fraction: the foot's stiffness does not reset between trials."""
+    step's initial fraction (the foot's stiffness does not reset between trials), and goes no
+    further than its guess, half way to the step's end (the monitor lands it from there)."""
     toy = _Toy(initial_increment=0.05)
     recs = []
     solver = NewtonSolver(toy.model, SolverOptions(), on_increment=recs.append)
-    r = find_tmf(toy, solver, target=1.0, rel_tol=0.001, tmf0=1.0, max_trials=2)
-    (t1, _), (t2, _) = r.history
+    r = find_tmf(toy, solver, target=1.0, rel_tol=0.001, tmf0=0.1, max_trials=2, reach=4.0)
+    (t1, _), _ = r.history
+    assert np.isclose(t1, 0.4)  # trial 1 ran to its reach, 4 x 0.1 N, short of the target
     first = [x for x in recs if x.step == "tmf trial 1" and x.converged]
     second = [x for x in recs if x.step == "tmf trial 2"]
     carried = max(x.dt for x in first[-2:]) * t1  # N of TMF
-    expected = float(np.clip(carried / abs(t2 - t1), 0.05, max(0.25, min(1.0, carried / abs(t2 - t1)))))
-    assert expected > 0.05  # the test means something: trial 1 grew its increments
-    assert np.isclose(second[0].dt, expected, rtol=1e-9), (second[0].dt, expected, carried, t1, t2)
+    assert carried > 0.05 * 0.1  # the test means something: trial 1 grew its increments
+    unit = toy.loads(1.0).vector(toy.model.n_dof)
+    end2 = float(solver.last_step.loads.vector(toy.model.n_dof) @ unit / (unit @ unit))
+    assert np.isclose(second[0].dt * (end2 - t1), min(carried, (end2 - t1) / 2), rtol=1e-9), (second[0].dt, carried, t1, end2)
 
 
 def test_a_short_last_trial_is_one_increment():
-    """A trial whose whole step is smaller than the increment the last one ended on is solved in
-    one increment (the step's own maximum fraction would otherwise split it)."""
+    """A correction trial smaller than the increment the last one ended on is solved in one
+    increment (the step's own maximum fraction would otherwise split it)."""
     toy = _Toy(initial_increment=0.05)
     recs = []
     solver = NewtonSolver(toy.model, SolverOptions(), on_increment=recs.append)
@@ -101,3 +128,20 @@ def test_a_short_last_trial_is_one_increment():
     assert short  # the secant's last corrections are small steps
     for k in short:
         assert len([x for x in recs if x.step == f"tmf trial {k}"]) == 1
+
+
+def test_the_landing_is_the_parabola_through_the_last_three_points_where_it_crosses_ahead():
+    """targeting._landing: a GRF that bends as g = 2 x - 0.1 x^2 meets 4.5 at x = 10 - sqrt(55) =
+    2.5838 (the parabola through x = 1, 1.5, 2 is exact); the secant through the last two would
+    say 2.5455; two points give the secant; a GRF that does not grow, nothing."""
+    from footfe.model.targeting import _landing
+
+    g = lambda x: 2 * x - 0.1 * x * x  # noqa: E731
+    pts = [(x, g(x)) for x in (1.0, 1.5, 2.0)]
+    assert _landing(pts, 4.5) == pytest.approx(10 - np.sqrt(55), rel=1e-9)
+    secant = 2.0 + (4.5 - g(2.0)) * 0.5 / (g(2.0) - g(1.5))
+    assert _landing(pts[1:], 4.5) == pytest.approx(secant, rel=1e-12)
+    assert _landing([(1.0, 0.0), (2.0, 0.0)], 4.5) is None
+    assert _landing([(1.0, 1.0), (2.0, 0.9)], 4.5) is None
+    # beyond twice the last increment the parabola is not trusted: the secant
+    assert _landing(pts, 9.0) == pytest.approx(2.0 + (9.0 - g(2.0)) * 0.5 / (g(2.0) - g(1.5)), rel=1e-12)

@@ -86,7 +86,9 @@ class CaseConfig(_Strict):
 class LoadingConfig(_Strict):
     target_grf: float = Field(623.1, gt=0, description="vertical ground reaction force to reach, N")
     grf_tolerance: float = Field(0.01, gt=0, lt=0.2, description="relative tolerance on the GRF")
-    initial_tmf: float | None = Field(None, gt=0, description="first total-muscle-force trial, N (default: half the thesis TMF)")
+    initial_tmf: float | None = Field(None, gt=0, description=(
+        "first guess of the total muscle force, N (default: half the thesis TMF); the first trial's increments start as "
+        "they would in a step to it, and its GRF monitor stops it where the GRF meets the target, up to 10 x the guess"))
     max_trials: int = Field(8, ge=1, description="TMF trials before the targeting gives up")
     metatarsal2_angle: float = Field(25.0, ge=0, le=60, description="2nd metatarsal shaft to horizontal, deg")
     mtp_extension: float | None = Field(None, ge=0, le=60, description=(

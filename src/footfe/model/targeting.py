@@ -1,9 +1,13 @@
 """Find the total muscle force (TMF) that makes the vertical ground reaction force equal a target.
 
-The muscles drive the foot into the ground; nothing displaces the ground. Each trial TMF is a new
-quasi-static step continuing from the last converged state (so friction history carries over),
-and the next trial comes from the secant through the last two (TMF, GRF) points — the first from
-proportionality, GRF ~ TMF. Typically 2-4 steps reach 1 %.
+The muscles drive the foot into the ground; nothing displaces the ground. Each trial TMF is a
+quasi-static step continuing from the last converged state (so friction history carries over).
+A trial's step runs towards a generous TMF and is stopped by a monitor of the GRF (ABAQUS's stop
+condition): after every converged increment the secant through the last two increments' (TMF,
+GRF) predicts where the GRF meets the target, and the step ends there, its increments shortened
+to land on it. The foot's GRF(TMF) bends (GRF / TMF 0.128 at 1.2 kN, 0.118 at 4.9 kN on the
+coarse phantom), so the secant through whole trials, as before, needed 4 trials where the
+landing needs one or two: the same increments to the target, without trials 3 and 4's.
 
 A trial after the first starts with the load increment (in N of TMF) the last trial ended on, not
 with its step's initial fraction: the foot's stiffness does not reset between trials, and a
@@ -30,62 +34,102 @@ class TargetingResult:
 
 
 def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, muscle_scale=None,
-             tmf0: float | None = None, max_trials: int = 8, log=None, on_trial=None) -> TargetingResult:
+             tmf0: float | None = None, max_trials: int = 8, log=None, on_trial=None, reach: float = 10.0) -> TargetingResult:
     """Drive ``solver`` (a NewtonSolver on ``fm.model``) through TMF trials until |GRF_z - target| <= rel_tol * target.
 
-    ``log(message)`` reports each trial; ``on_trial(tmf, grf)`` is called after each converged trial
-    (e.g. to save the state for a resume)."""
+    ``tmf0``: the first guess (default half the thesis TMF); the first trial's step runs towards
+    ``reach`` x it, with its first increment the size the step would have had at ``tmf0``, and
+    stops where the GRF monitor lands it. ``log(message)`` reports each trial; ``on_trial(tmf,
+    grf)`` is called after each converged trial (e.g. to save the state for a resume)."""
     from footfe.anatomy.atlas import THESIS_TMF
 
     tmf = float(tmf0 if tmf0 is not None else THESIS_TMF * 0.5)
-    hist: list[tuple[float, float]] = [(0.0, 0.0)]
-    grf = np.zeros(3)
+    unit = fm.loads(1.0, muscle_scale).vector(fm.model.n_dof)
+    # the solver's state: unloaded, or a resumed or earlier search's (loads are linear in TMF)
+    now = float(solver.f_prev @ unit / (unit @ unit))
+    grf = fm.grf(solver.reactions()) if now > 0 else np.zeros(3)
+    hist: list[tuple[float, float]] = [(now, float(grf[2]))]
+    points = list(hist)  # (TMF, GRF_z) at every converged increment
     carried = None  # size (N of TMF) of the increments the last trial ended on
     for k in range(1, max_trials + 1):
-        step = fm.step(f"tmf trial {k}", tmf, muscle_scale)
-        delta = abs(tmf - hist[-1][0])
-        if carried is not None and delta > 0:
-            inc = step.incrementation
+        start = hist[-1][0]
+        loading = tmf > start
+        # a loading trial runs past its guess and lets the monitor land it; unloading goes to the guess
+        end = start + (reach if k == 1 else 2.0) * (tmf - start) if loading else tmf
+        step = fm.step(f"tmf trial {k}", end, muscle_scale)
+        span = abs(end - start)
+        inc = step.incrementation
+        if span > 0:
+            guess = abs(tmf - start) / span  # the step time of the guess: the first increment goes no further
+            first = inc.initial * guess if carried is None else carried / span
             # a short trial (the last few % of the GRF) that the carried increment spans is one increment
-            top = max(inc.maximum, min(inc.period, carried / delta))
+            top = max(inc.maximum, min(inc.period, first))
             step = replace(step, incrementation=replace(
-                inc, initial=float(np.clip(carried / delta, inc.initial, top)), maximum=top))
+                inc, initial=float(np.clip(first, inc.initial * guess, min(top, guess * inc.period))), maximum=top))
+
+        def monitor(t, rf, start=start, end=end, T=step.incrementation.period):
+            points.append((start + (end - start) * t / T, float(fm.grf(rf)[2])))
+            if points[-1][1] >= target * (1 - 0.5 * rel_tol):
+                return t  # there (or past it: the next trial unloads)
+            landing = _landing(points[-3:], target)
+            return None if landing is None else (landing - start) / (end - start) * T
+
         n_rec = len(solver.history)
-        summ = solver.run_step(step)
+        summ = solver.run_step(step, monitor=monitor if loading else None)
         done = [r.dt for r in solver.history[n_rec:] if r.converged]
         if done:
             # the last increment is often cut short to land on the step's end: take the larger of two
-            carried = max(done[-2:]) / step.incrementation.period * delta
+            carried = max(done[-2:]) / step.incrementation.period * span
         if not summ.converged:
             # the solver keeps the trial's last converged increment: report the load it carries
             # there (loads are linear in TMF), not the last converged trial's
-            unit = fm.loads(1.0, muscle_scale).vector(fm.model.n_dof)
             reached = float(solver.f_prev @ unit / (unit @ unit))
             grf = fm.grf(solver.reactions())
             return TargetingResult(reached, grf, False, hist[1:],
-                                   f"TMF trial {k} ({tmf:.1f} N) did not converge: {summ.message}; the state kept is its "
+                                   f"TMF trial {k} ({end:.1f} N) did not converge: {summ.message}; the state kept is its "
                                    f"last converged increment, TMF {reached:.1f} N (vertical GRF {grf[2]:.1f} N)")
+        reached = start + (end - start) * summ.time_reached / step.incrementation.period
         grf = fm.grf(solver.reactions())
-        hist.append((tmf, float(grf[2])))
+        hist.append((reached, float(grf[2])))
+        if not loading:
+            points.append(hist[-1])
         if on_trial:
-            on_trial(tmf, grf)
+            on_trial(reached, grf)
         if log:
-            log(f"TMF trial {k}: TMF = {tmf:.1f} N -> vertical GRF = {grf[2]:.1f} N (target {target:.1f} N)")
+            log(f"TMF trial {k}: TMF = {reached:.1f} N -> vertical GRF = {grf[2]:.1f} N (target {target:.1f} N)")
         if abs(grf[2] - target) <= rel_tol * target:
-            return TargetingResult(tmf, grf, True, hist[1:], f"GRF within {rel_tol:.1%} after {k} trial(s)")
-        (t0, g0), (t1, g1) = hist[-2], hist[-1]
+            return TargetingResult(reached, grf, True, hist[1:], f"GRF within {rel_tol:.1%} after {k} trial(s)")
+        (t0, g0), (t1, g1) = points[-2], points[-1]
         if g1 <= 0:
             nxt = 2.0 * t1  # the forefoot has not reached the pad yet
-        elif abs(g1 - g0) < 1e-9 * target:
+        elif abs(g1 - g0) < 1e-9 * target or t1 == t0:
             nxt = t1 * target / g1
         else:
             nxt = t1 + (target - g1) * (t1 - t0) / (g1 - g0)
         # unloading is cheap and safe (each trial continues from the last state); a far overshoot
         # is not, but GRF / TMF changes by at most ~10 % over the foot's range (0.128 -> 0.118 from
-        # 1.2 to 4.9 kN on the coarse phantom), so the secant through the origin may reach far
+        # 1.2 to 4.9 kN on the coarse phantom), so the secant may reach far
         tmf = float(np.clip(nxt, 0.25 * t1, 6.0 * t1))
     return TargetingResult(hist[-1][0], grf, False, hist[1:],
                            f"GRF target not reached within {max_trials} trials (last {grf[2]:.1f} N)")
+
+
+def _landing(points: list[tuple[float, float]], target: float) -> float | None:
+    """The TMF at which the GRF meets ``target``, extrapolated from the last (TMF, GRF) points:
+    the parabola through the last three where it crosses within twice the last increment ahead
+    (GRF(TMF) bends: the secant through the last two lands ~1 % short on the foot), else the
+    secant; None while the GRF does not grow (the forefoot not yet on the pad)."""
+    (t0, g0), (t1, g1) = points[-2], points[-1]
+    if g1 <= 0 or g1 <= g0 or t1 <= t0:
+        return None
+    secant = t1 + (target - g1) * (t1 - t0) / (g1 - g0)
+    if len(points) < 3 or not points[0][0] < t0:
+        return secant
+    x, g = np.array(points).T
+    c2, c1, c0 = np.polyfit(x - t1, g - target, 2)  # g - target = c2 d^2 + c1 d + c0, d = TMF - t1
+    roots = np.roots([c2, c1, c0]) if abs(c2) > 1e-14 * abs(c1) else np.array([-c0 / c1])
+    ahead = [float(r.real) for r in np.atleast_1d(roots) if abs(r.imag) < 1e-12 and 0 <= r.real <= 2 * (t1 - t0)]
+    return t1 + min(ahead) if ahead else secant
 
 
 def require(result: TargetingResult) -> TargetingResult:

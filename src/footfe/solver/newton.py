@@ -358,8 +358,15 @@ class NewtonSolver:
             rf[dofs_c] = self.f_int[dofs_c] - self.f_prev[dofs_c]
         return rf.reshape(-1, 3)
 
-    def run_step(self, step: Step) -> StepSummary:
-        """Solve one step from the current state; on failure the state stays at the last converged increment."""
+    def run_step(self, step: Step, monitor: Callable[[float, np.ndarray], float | None] | None = None) -> StepSummary:
+        """Solve one step from the current state; on failure the state stays at the last converged increment.
+
+        ``monitor(t, reactions)`` is called after every converged increment with the step time
+        reached and the reactions (n_nodes, 3) there; it may return a step time at which the step
+        is to end instead of at its period (ABAQUS's *STATIC, STOP CONDITION; an output-controlled
+        load, e.g. the push-off's muscle force that lands the ground reaction on its target). The
+        increments that follow are shortened to land on it; a time already reached ends the step
+        there, converged, with the loads at that fraction."""
         opt, system, n = _step_options(self.options, step), self.system, self.model.n_dof
         if opt.check_constraints and step not in self.model.steps:
             check_constraints(self.model, step, self.coupled)
@@ -384,15 +391,16 @@ class NewtonSolver:
         q_hist: list[float] = []
         last = None  # (change of u, size) of the step's last converged increment
         small, small_dt = 0, opt.stall_fraction * min(inc.initial, inc.maximum)
-        while t < T * (1 - 1e-12):
+        T_stop = T  # where the step ends: its period unless the monitor says otherwise
+        while t < T_stop * (1 - 1e-12):
             if summ.increments >= inc.max_increments:
                 summ.message = f"step {step.name!r}: maximum number of increments ({inc.max_increments}) reached at time {t:g}/{T:g}"
                 break
-            dt = min(dt, T - t, inc.maximum)
-            if 0 < T - t - dt < opt.stretch * dt and T - t <= inc.maximum:
+            dt = min(dt, T_stop - t, inc.maximum)
+            if 0 < T_stop - t - dt < opt.stretch * dt and T_stop - t <= inc.maximum:
                 # a remnant this small would cost a whole increment's iterations (the push-off: 7
                 # for the last 3 % of a TMF trial): take it with this one
-                dt = T - t
+                dt = T_stop - t
             frac = (t + dt) / T
             f_ext = f_start + (f_end - f_start) * frac
             uc_target = vals_start + (vals_end - vals_start) * frac
@@ -428,6 +436,11 @@ class NewtonSolver:
                 if easy_streak >= 2:
                     dt *= opt.growth
                     easy_streak = 0
+                if monitor is not None:
+                    rf = np.zeros(n)
+                    rf[dofs_c] = f_int[dofs_c] - f_ext[dofs_c]
+                    stop = monitor(t, rf.reshape(-1, 3))
+                    T_stop = T if stop is None else min(T, max(float(stop), t))
             else:
                 summ.cutbacks += 1
                 easy_streak = 0
@@ -441,15 +454,15 @@ class NewtonSolver:
                     break
         summ.time_reached = t
         summ.wall_time = time.perf_counter() - t0
-        summ.converged = t >= T * (1 - 1e-12)
+        summ.converged = t >= T_stop * (1 - 1e-12)
         if summ.converged:
             summ.message = f"step {step.name!r} converged in {summ.increments} increments, {summ.iterations} iterations"
-            self.f_prev = f_end
-            self.last_step = step
-        else:
-            # loads reached at the last converged increment, so reactions stay consistent
-            self.f_prev = f_start + (f_end - f_start) * (t / T)
-            self.last_step = step
+            if T_stop < T:
+                summ.message += f", stopped by its monitor at time {t:.4g} of {T:g}"
+        # the loads reached at the last converged increment (the step's end unless it stopped short), so
+        # reactions stay consistent
+        self.f_prev = f_end if t >= T * (1 - 1e-12) else f_start + (f_end - f_start) * (t / T)
+        self.last_step = step
         self.u, self.f_int = u, f_int
         self.summaries.append(summ)
         return summ
