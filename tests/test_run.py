@@ -30,6 +30,7 @@ def run_dir(tmp_path_factory):
     (d / "case.yaml").write_text(CASE)
     r = CliRunner().invoke(app, ["run", str(d / "case.yaml"), "-o", str(d / "out")])
     assert r.exit_code == 0, r.output[-3000:]
+    (d / "out" / "run.log").write_text(r.output)
     return d / "out"
 
 
@@ -92,6 +93,19 @@ def _muscle_resultant(run_dir, tmf):
     cfg = load_config(run_dir / "config.yaml")
     fm = build_foot_model(TetMesh.load_npz(run_dir / "mesh" / "foot.npz"), TetMesh.load_npz(run_dir / "mesh" / "pad.npz"), cfg)
     return fm.loads(tmf).vector(fm.model.n_dof).reshape(-1, 3).sum(axis=0)
+
+
+def test_each_converged_increment_reports_its_tmf_and_grf_so_far(run_dir):
+    """The progress of the solve (issue 5): every converged increment's line gives the load as
+    TMF and the vertical GRF reached, and the last one the GRF the summary reports."""
+    import re
+
+    lines = [ln for ln in (run_dir / "run.log").read_text().splitlines() if "[baseline] tmf trial" in ln]
+    rows = [re.search(r"TMF ([\d.]+) N, GRF (-?[\d.]+) N", ln) for ln in lines if "cutback" not in ln]
+    assert rows and all(rows), lines[:3]
+    s = json.loads((run_dir / "baseline" / "summary.json").read_text())
+    assert float(rows[-1].group(2)) == pytest.approx(s["grf_N"]["vertical"], abs=0.05)
+    assert float(rows[-1].group(1)) == pytest.approx(s["tmf_N"], abs=0.05)
 
 
 def test_resume_skips_finished_cases_and_existing_folder_is_protected(run_dir):

@@ -339,9 +339,13 @@ def run(cfg: Config, out: Path | None = None, resume: bool = False, overwrite: b
             log(f"case {case.name}: resuming from the converged state at TMF = {tmf0:.1f} N")
         t0 = time.perf_counter()
 
-        def progress(rec, name=case.name):
+        def progress(rec, tmf=None, grf_z=None, name=case.name):
+            # a converged increment is reported by the targeting's monitor, with its TMF and GRF
+            if rec.converged and tmf is None:
+                return
             r = f"{rec.residuals[-1]:.2e}" if rec.residuals else "-"
-            log(f"  [{name}] {rec.step}: inc {rec.increment} load {rec.time:.3f} (dt {rec.dt:.3g}) "
+            load = f"TMF {tmf:.1f} N, GRF {grf_z:.1f} N" if tmf is not None else f"step time {rec.time:.3f}"
+            log(f"  [{name}] {rec.step}: inc {rec.increment} {load} (dt {rec.dt:.3g}) "
                 f"iter {rec.iterations} |R|max {r} N" + (f"  ({rec.reason[:120]})" if rec.converged and rec.reason else "")
                 + ("" if rec.converged else f"  cutback: {rec.reason}"))
 
@@ -360,7 +364,7 @@ def run(cfg: Config, out: Path | None = None, resume: bool = False, overwrite: b
         fm.initial_increment = cfg.solver.initial_increment
         result = find_tmf(fm, solver, cfg.loading.target_grf, cfg.loading.grf_tolerance, case.muscle_scale,
                           tmf0=tmf0 if tmf0 is not None else cfg.loading.initial_tmf, max_trials=cfg.loading.max_trials,
-                          log=lambda m, name=case.name: log(f"  [{name}] {m}"), on_trial=save_state)
+                          log=lambda m, name=case.name: log(f"  [{name}] {m}"), on_trial=save_state, progress=progress)
         wall = time.perf_counter() - t0
         sol = solver.solution()
         sol.converged = sol.converged and result.converged

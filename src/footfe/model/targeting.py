@@ -34,13 +34,15 @@ class TargetingResult:
 
 
 def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, muscle_scale=None,
-             tmf0: float | None = None, max_trials: int = 8, log=None, on_trial=None, reach: float = 10.0) -> TargetingResult:
+             tmf0: float | None = None, max_trials: int = 8, log=None, on_trial=None, reach: float = 10.0,
+             progress=None) -> TargetingResult:
     """Drive ``solver`` (a NewtonSolver on ``fm.model``) through TMF trials until |GRF_z - target| <= rel_tol * target.
 
     ``tmf0``: the first guess (default half the thesis TMF); the first trial's step runs towards
     ``reach`` x it, with its first increment the size the step would have had at ``tmf0``, and
     stops where the GRF monitor lands it. ``log(message)`` reports each trial; ``on_trial(tmf,
-    grf)`` is called after each converged trial (e.g. to save the state for a resume)."""
+    grf)`` is called after each converged trial (e.g. to save the state for a resume);
+    ``progress(record, tmf, grf_z)`` after each converged increment (the solver's IncrementRecord)."""
     from footfe.anatomy.atlas import THESIS_TMF
 
     tmf = float(tmf0 if tmf0 is not None else THESIS_TMF * 0.5)
@@ -67,15 +69,19 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
             step = replace(step, incrementation=replace(
                 inc, initial=float(np.clip(first, inc.initial * guess, min(top, guess * inc.period))), maximum=top))
 
-        def monitor(t, rf, start=start, end=end, T=step.incrementation.period):
+        def monitor(t, rf, start=start, end=end, T=step.incrementation.period, loading=loading):
             points.append((start + (end - start) * t / T, float(fm.grf(rf)[2])))
+            if progress:
+                progress(solver.history[-1], *points[-1])
+            if not loading:
+                return None
             if points[-1][1] >= target * (1 - 0.5 * rel_tol):
                 return t  # there (or past it: the next trial unloads)
             landing = _landing(points[-3:], target)
             return None if landing is None else (landing - start) / (end - start) * T
 
         n_rec = len(solver.history)
-        summ = solver.run_step(step, monitor=monitor if loading else None)
+        summ = solver.run_step(step, monitor=monitor)
         done = [r.dt for r in solver.history[n_rec:] if r.converged]
         if done:
             # the last increment is often cut short to land on the step's end: take the larger of two
@@ -91,8 +97,6 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
         reached = start + (end - start) * summ.time_reached / step.incrementation.period
         grf = fm.grf(solver.reactions())
         hist.append((reached, float(grf[2])))
-        if not loading:
-            points.append(hist[-1])
         if on_trial:
             on_trial(reached, grf)
         if log:
