@@ -536,3 +536,33 @@ def test_a_monitor_stops_the_step_where_it_says_and_the_loads_are_the_fraction_r
     assert -solver.reactions()[0, 0] == pytest.approx(20.0, rel=1e-6)
     assert solver.u[3] == pytest.approx(20.0 * L / (E * A), rel=1e-2)
     assert [round(r.time, 9) for r in recs if r.converged][-1] == 0.4
+
+
+def test_after_a_cutback_the_line_search_runs_for_line_search_on_cutback_increments(monkeypatch):
+    """Without the line search, the increments after a cutback are damped until
+    SolverOptions.line_search_on_cutback of them have converged, then full Newton again (None:
+    to the step's end). A bar pulled in 0.1 increments; the second attempt is made to fail."""
+    import footfe.solver.newton as nw
+    from footfe.materials.truss import TrussElastic
+    from footfe.model.model import TrussBlock
+
+    bar = TrussBlock("bar", np.array([[0, 1]]), TrussElastic(260.0), 18.4)
+    bc = Boundary(np.array([0, 0, 0, 1, 1]), np.array([0, 1, 2, 1, 2]), np.zeros(5))
+    step = Step("pull", bc, NodalLoads(np.array([3]), np.array([50.0])), Incrementation(0.1, 1.0, 1e-3, 0.1, 100))
+    real = nw._increment
+    for lsc, expected in ((4, [False, False] + [True] * 4 + [False] * 6), (None, [False, False] + [True] * 10)):
+        calls = []
+
+        def fake(system, lin, part, u_conv, *a, calls=calls):
+            opt = a[4]
+            calls.append(opt.line_search)
+            if len(calls) == 2:
+                a[5].reason = "made to fail"
+                return u_conv, False, None
+            return real(system, lin, part, u_conv, *a)
+
+        monkeypatch.setattr(nw, "_increment", fake)
+        model = Model(np.array([[0, 0, 0], [100.0, 0, 0.0]]), [], [bar], steps=[step])
+        sol = solve(model, SolverOptions(line_search=False, line_search_on_cutback=lsc, check_constraints=False, growth=1.0))
+        assert sol.converged
+        assert calls[:len(expected)] == expected, (lsc, calls)

@@ -64,11 +64,14 @@ class SolverOptions:
     # trial 2, its 5th iteration: 2.4e3 -> 1.5e7 N, after which the increment crawled to its
     # cutback at x0.4 per iteration). None: never
     blowup: float | None = 100.0
-    # without the line search, a step that had to cut an increment back goes on with it: a full
-    # Newton step can cycle where a damped one does not (measured: the foot at TMF 14.5 N, a toe's
-    # skin point cycling at 0.85 N down to 7e-5 of the step; the standard foot's first increments,
-    # 16 iterations and a cutback each)
-    line_search_on_cutback: bool = True
+    # without the line search, the increments after a cutback run with it, until this many have
+    # converged since the last cutback: a full Newton step can cycle where a damped one does not
+    # (measured: the foot at TMF 14.5 N, a toe's skin point cycling at 0.85 N down to 7e-5 of the
+    # step; the standard foot's first increments, 16 iterations and a cutback each), but damped
+    # for good, a one-trial push-off that cut back early would crawl through the rest of the case
+    # (damped increments took 10-12 iterations where full Newton's took 6-9). None: to the step's
+    # end; 0: never
+    line_search_on_cutback: int | None = 4
     # ABAQUS's *SOLUTION TECHNIQUE: "full newton" forms and factorises the tangent every iteration;
     # "quasi-newton" (FEBio's default, BFGS) factorises it at the start of each increment and then
     # corrects that factorisation with BFGS updates built from the residuals, each iteration costing a
@@ -387,7 +390,7 @@ class NewtonSolver:
         summ = StepSummary(step.name, converged=False, period=T)
         t, dt = 0.0, min(inc.initial, T)
         easy_streak = 0
-        damped = False  # an increment of this step was cut back: the line search is on from then
+        damped = None  # converged increments since this step's last cutback (None: no cutback yet)
         q_hist: list[float] = []
         last = None  # (change of u, size) of the step's last converged increment
         small, small_dt = 0, opt.stall_fraction * min(inc.initial, inc.maximum)
@@ -406,14 +409,15 @@ class NewtonSolver:
             uc_target = vals_start + (vals_end - vals_start) * frac
             rec = IncrementRecord(step.name, summ.increments + 1, t + dt, dt, 0, False)
             flux = np.union1d(dofs_c, np.flatnonzero(f_ext))
-            opt_i = replace(opt, line_search=True) if damped and opt.line_search_on_cutback else opt
+            lsc = opt.line_search_on_cutback
+            opt_i = (replace(opt, line_search=True) if damped is not None and (lsc is None or damped < lsc) else opt)
             if opt.stabilize is not None and not any(r.converged for r in self.history):
                 u_new, ok, f_new = self._stabilised_increment(part, u, f_ext, dofs_c, uc_target, q_hist, rec, flux, opt)
             else:
                 u_pred = u + (dt / last[1]) * last[0] if opt.extrapolate and last is not None else None
                 u_new, ok, f_new = _increment(system, self.lin, part, u, f_ext, dofs_c, uc_target, q_hist, opt_i, rec,
                                               flux, u_pred)
-            damped = damped or not ok
+            damped = 0 if not ok else (None if damped is None else damped + 1)
             summ.iterations += rec.iterations
             self.history.append(rec)
             if self.on_increment:
