@@ -66,8 +66,10 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
             first = inc.initial * guess if carried is None else carried / span
             # a short trial (the last few % of the GRF) that the carried increment spans is one increment
             top = max(inc.maximum, min(inc.period, first))
+            # and the smallest increment after cutbacks is in N of TMF what it was in a step to the guess
             step = replace(step, incrementation=replace(
-                inc, initial=float(np.clip(first, inc.initial * guess, min(top, guess * inc.period))), maximum=top))
+                inc, initial=float(np.clip(first, inc.initial * guess, min(top, guess * inc.period))), maximum=top,
+                minimum=min(inc.minimum, inc.minimum * guess)))
 
         def monitor(t, rf, start=start, end=end, T=step.incrementation.period, loading=loading):
             points.append((start + (end - start) * t / T, float(fm.grf(rf)[2])))
