@@ -3,9 +3,9 @@
 The muscles drive the foot into the ground; nothing displaces the ground. Each trial TMF is a
 quasi-static step continuing from the last converged state (so friction history carries over).
 A trial's step runs towards a generous TMF and is stopped by a monitor of the GRF (ABAQUS's stop
-condition): after every converged increment the secant through the last two increments' (TMF,
-GRF) predicts where the GRF meets the target, and the step ends there, its increments shortened
-to land on it. The foot's GRF(TMF) bends (GRF / TMF 0.128 at 1.2 kN, 0.118 at 4.9 kN on the
+condition): after every converged increment the parabola through the last three increments'
+(TMF, GRF) predicts where the GRF meets the target, and the step ends there, its increments
+shortened to land on it (the secant through two landed 1 % short on the foot). The foot's GRF(TMF) bends (GRF / TMF 0.128 at 1.2 kN, 0.118 at 4.9 kN on the
 coarse phantom), so the secant through whole trials, as before, needed 4 trials where the
 landing needs one or two: the same increments to the target, without trials 3 and 4's.
 

@@ -96,7 +96,8 @@ class _Pardiso:
         if mtype == 2:
             # MKL's defaults (iparm(1) = 0) add two iterative-refinement steps to every solve, each a
             # further back-substitution: a Cholesky factor needs none (no perturbed pivots: a zero
-            # pivot is error -4). Set explicitly: METIS ordering (parallel), no refinement, the symmetric
+            # pivot is error -4). Set explicitly: METIS ordering (the parallel one: 0.18 s instead of
+            # 0.24 s to analyse the coarse foot's pattern as type 1), no refinement, the symmetric
             # default perturbation (1e-8), fill and flops reported. The refinement-free solve takes
             # half the time (0.019 s against 0.044 s on the 26k-DOF contact tangent, 1e-14 relative
             # residual).
@@ -107,9 +108,9 @@ class _Pardiso:
             # MKL's unsymmetric defaults scale the matrix and permute large entries to the diagonal
             # (iparm(11) = iparm(13) = 1, MC64 matching from the values), for matrices with zero or
             # small diagonals; a stiffness tangent has a dominant diagonal. Without them, and with
-            # the parallel nested dissection (iparm(2) = 3), the analysis of the coarse foot's LU
-            # takes 0.20 s instead of 0.38 s, the solve 0.014 s instead of 0.050 s (the defaults'
-            # refinement steps), the factorisation as long (0.28 s), the relative residual as small
+            # the parallel nested dissection (iparm(2) = 3), a coarse push-off baseline's analyses
+            # took 0.20 s instead of 0.29 s, its solves 0.014 s instead of 0.039 s (the defaults'
+            # refinement steps), the factorisations as long (0.32 s), the relative residual as small
             # (3e-12). Refinement runs only after perturbed pivots (iparm(8) = 0; perturbation 1e-13).
             it = self.solver.iparm
             it[:] = 0
