@@ -522,7 +522,7 @@ def test_a_monitor_stops_the_step_where_it_says_and_the_loads_are_the_fraction_r
     model = Model(np.array([[0, 0, 0], [L, 0, 0.0]]), [], [bar], steps=[step])
     seen = []
 
-    def monitor(t, rf):
+    def monitor(t, rf, u):
         seen.append((t, -rf[0, 0]))
         return t * 20.0 / seen[-1][1]  # the reaction is linear in the load: where it is 20 N
 

@@ -50,12 +50,16 @@ def test_the_monitored_trial_lands_the_grf_on_its_target_within_1_percent():
     toy = _Toy(initial_increment=0.05)
     recs = []
     solver = NewtonSolver(toy.model, SolverOptions(), on_increment=recs.append)
-    r = find_tmf(toy, solver, target=1.0, rel_tol=0.01, tmf0=0.5)
+    saved = []
+    r = find_tmf(toy, solver, target=1.0, rel_tol=0.01, tmf0=0.5, checkpoint=lambda u, t: saved.append((u.copy(), t)))
     assert r.converged, r.message
     assert abs(r.grf[2] - 1.0) <= 0.01
     tmf, grf = np.array(r.history).T
     assert 0.3 < grf[0] / tmf[0] < 0.9  # the ground takes only part of the load, as in the foot
     assert len(r.history) == 1 and tmf[0] > 0.5 * 1.5  # past the guess, in one trial
+    # a checkpoint after every converged increment, the last one the final state (a resume's start)
+    assert len(saved) == len([x for x in recs if x.converged])
+    assert np.array_equal(saved[-1][0], solver.u) and saved[-1][1] == pytest.approx(r.tmf, rel=1e-12)
     # the reported GRF is the solver's final state's, and the TMF the load it carries
     assert np.isclose(toy.grf(solver.reactions())[2], r.grf[2])
     unit = toy.loads(1.0).vector(toy.model.n_dof)

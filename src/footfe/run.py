@@ -364,7 +364,8 @@ def run(cfg: Config, out: Path | None = None, resume: bool = False, overwrite: b
         fm.initial_increment = cfg.solver.initial_increment
         result = find_tmf(fm, solver, cfg.loading.target_grf, cfg.loading.grf_tolerance, case.muscle_scale,
                           tmf0=tmf0 if tmf0 is not None else cfg.loading.initial_tmf, max_trials=cfg.loading.max_trials,
-                          log=lambda m, name=case.name: log(f"  [{name}] {m}"), on_trial=save_state, progress=progress)
+                          log=lambda m, name=case.name: log(f"  [{name}] {m}"), on_trial=save_state, progress=progress,
+                          checkpoint=lambda u, tmf, f=state_file: np.savez(f, u=u, tmf=tmf))
         wall = time.perf_counter() - t0
         sol = solver.solution()
         sol.converged = sol.converged and result.converged

@@ -35,14 +35,15 @@ class TargetingResult:
 
 def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, muscle_scale=None,
              tmf0: float | None = None, max_trials: int = 8, log=None, on_trial=None, reach: float = 10.0,
-             progress=None) -> TargetingResult:
+             progress=None, checkpoint=None) -> TargetingResult:
     """Drive ``solver`` (a NewtonSolver on ``fm.model``) through TMF trials until |GRF_z - target| <= rel_tol * target.
 
     ``tmf0``: the first guess (default half the thesis TMF); the first trial's step runs towards
     ``reach`` x it, with its first increment the size the step would have had at ``tmf0``, and
     stops where the GRF monitor lands it. ``log(message)`` reports each trial; ``on_trial(tmf,
     grf)`` is called after each converged trial (e.g. to save the state for a resume);
-    ``progress(record, tmf, grf_z)`` after each converged increment (the solver's IncrementRecord)."""
+    ``progress(record, tmf, grf_z)`` after each converged increment (the solver's IncrementRecord)
+    and ``checkpoint(u, tmf)`` with its state (e.g. to resume from the last converged increment)."""
     from footfe.anatomy.atlas import THESIS_TMF
 
     tmf = float(tmf0 if tmf0 is not None else THESIS_TMF * 0.5)
@@ -71,10 +72,12 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
                 inc, initial=float(np.clip(first, inc.initial * guess, min(top, guess * inc.period))), maximum=top,
                 minimum=min(inc.minimum, inc.minimum * guess)))
 
-        def monitor(t, rf, start=start, end=end, T=step.incrementation.period, loading=loading):
+        def monitor(t, rf, u, start=start, end=end, T=step.incrementation.period, loading=loading):
             points.append((start + (end - start) * t / T, float(fm.grf(rf)[2])))
             if progress:
                 progress(solver.history[-1], *points[-1])
+            if checkpoint:
+                checkpoint(u, points[-1][0])
             if not loading:
                 return None
             if points[-1][1] >= target * (1 - 0.5 * rel_tol):

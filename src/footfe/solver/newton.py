@@ -361,11 +361,11 @@ class NewtonSolver:
             rf[dofs_c] = self.f_int[dofs_c] - self.f_prev[dofs_c]
         return rf.reshape(-1, 3)
 
-    def run_step(self, step: Step, monitor: Callable[[float, np.ndarray], float | None] | None = None) -> StepSummary:
+    def run_step(self, step: Step, monitor: Callable[[float, np.ndarray, np.ndarray], float | None] | None = None) -> StepSummary:
         """Solve one step from the current state; on failure the state stays at the last converged increment.
 
-        ``monitor(t, reactions)`` is called after every converged increment with the step time
-        reached and the reactions (n_nodes, 3) there; it may return a step time at which the step
+        ``monitor(t, reactions, u)`` is called after every converged increment with the step time
+        reached, the reactions (n_nodes, 3) and the displacement (n_dof,) there; it may return a step time at which the step
         is to end instead of at its period (ABAQUS's *STATIC, STOP CONDITION; an output-controlled
         load, e.g. the push-off's muscle force that lands the ground reaction on its target). The
         increments that follow are shortened to land on it; a time already reached ends the step
@@ -443,7 +443,7 @@ class NewtonSolver:
                 if monitor is not None:
                     rf = np.zeros(n)
                     rf[dofs_c] = f_int[dofs_c] - f_ext[dofs_c]
-                    stop = monitor(t, rf.reshape(-1, 3))
+                    stop = monitor(t, rf.reshape(-1, 3), u)
                     T_stop = T if stop is None else min(T, max(float(stop), t))
             else:
                 summ.cutbacks += 1
