@@ -355,8 +355,8 @@ def run(cfg: Config, out: Path | None = None, resume: bool = False, overwrite: b
 
         trials: list[dict] = []  # the converged load history, for history.pvd
 
-        def save_state(tmf, grf, solver=solver, cdir=cdir, trials=trials):
-            np.savez(cdir / "state.npz", u=solver.u, tmf=tmf)
+        def record_trial(tmf, grf, solver=solver, trials=trials):
+            # (state.npz is the checkpoint's, written after every converged increment)
             if cfg.results.history_vtu != "none":
                 trials.append({"tmf": float(tmf), "grf_z": float(grf[2]), "u": solver.u.copy(),
                                "rf": solver.reactions().copy(), "contact": point_fields(fm.model)})
@@ -364,7 +364,7 @@ def run(cfg: Config, out: Path | None = None, resume: bool = False, overwrite: b
         fm.initial_increment = cfg.solver.initial_increment
         result = find_tmf(fm, solver, cfg.loading.target_grf, cfg.loading.grf_tolerance, case.muscle_scale,
                           tmf0=tmf0 if tmf0 is not None else cfg.loading.initial_tmf, max_trials=cfg.loading.max_trials,
-                          log=lambda m, name=case.name: log(f"  [{name}] {m}"), on_trial=save_state, progress=progress,
+                          log=lambda m, name=case.name: log(f"  [{name}] {m}"), on_trial=record_trial, progress=progress,
                           checkpoint=lambda u, tmf, f=state_file: np.savez(f, u=u, tmf=tmf))
         wall = time.perf_counter() - t0
         sol = solver.solution()
