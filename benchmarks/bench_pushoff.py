@@ -81,7 +81,7 @@ def main() -> None:
 
     pad = {s.pair: s for s in contact_states(fm.model)}.get("FOOT_PAD")
     if pad is not None:
-        reg = regional_metrics(pad, region_masks(fm.model.nodes, pad.nodes, fm.landmarks), fm.landmarks.frame)
+        reg = regional_metrics(pad, region_masks(fm.model.nodes, pad.nodes, fm.landmarks, u=solver.u), fm.landmarks.frame)
         total = sum(r["force_N"] for r in reg.values())
         print("plantar force by region (N, % of the regions' sum; peak kPa): " + ", ".join(
             f"{k} {r['force_N']:.1f} ({100 * r['force_N'] / max(total, 1e-9):.0f} %; {r['peak_pressure_kPa']:.0f})"

@@ -192,6 +192,41 @@ def test_region_masks_put_each_mth_region_under_its_metatarsal_head(foot_model):
     assert heel[:, 0].max() < min(f.local(lm[f"MTH{k}"])[0] for k in range(1, 6)) - 60.0
 
 
+def test_region_masks_are_drawn_on_the_loaded_foot_and_the_heads_tile_the_forefoot(foot_model):
+    """u moves the regions with the foot: a rigid shift of everything leaves them as they are; the
+    bones slid 5 mm back over the skin (as the pad's friction holds it at push-off) take the skin now
+    under them. Between and beside the head footprints no forefoot skin is left to the midfoot."""
+    from footfe.results.plantar import REGIONS, head_centres, region_masks
+
+    fm, _ = foot_model
+    m, lm = fm.model, fm.landmarks
+    f = lm.frame
+    skin = np.unique(m.surfaces["PLANTAR_SKIN"].triangles)
+    ref = region_masks(m.nodes, skin, lm)
+    shift = np.tile(7.0 * f.anterior - 3.0 * f.lateral, (m.n_nodes, 1))
+    moved = region_masks(m.nodes, skin, lm, u=shift)
+    assert all((moved[r] == ref[r]).all() for r in REGIONS)
+    bones = np.zeros(m.n_nodes, bool)  # the bones' surface nodes: all the masks read of the bones
+    bones[np.concatenate(list(lm.bone_nodes.values()))] = True
+    back = np.where(bones[:, None], -5.0 * f.anterior, 0.0)
+    slid = region_masks(m.nodes, skin, lm, u=back)
+    centres = head_centres(m.nodes, lm, back)
+    assert np.allclose(centres, np.array([lm[f"MTH{k}"] for k in range(1, 6)]) - 5.0 * f.anterior)
+    for k in range(1, 6):
+        pts = f.local(m.nodes[skin[slid[f"MTH{k}"]]])[:, :2]
+        c_ref, c_new = f.local(lm[f"MTH{k}"])[:2], f.local(centres[k - 1])[:2]
+        # the region follows its head: 5 mm back, give or take a node spacing
+        shift_k = pts.mean(0)[0] - f.local(m.nodes[skin[ref[f"MTH{k}"]]])[:, :2].mean(0)[0]
+        assert -8.0 < shift_k < -2.0, (k, shift_k)
+        assert np.linalg.norm(pts.mean(0) - c_new) < np.linalg.norm(pts.mean(0) - c_ref) + 1e-9
+    # the tiling: midfoot skin lies more than 12 mm behind its nearest head
+    loc = f.local(m.nodes[skin])[:, :2]
+    heads = f.local(head_centres(m.nodes, lm))[:, :2]
+    mid = loc[ref["midfoot"]]
+    nearest = np.linalg.norm(mid[:, None] - heads[None], axis=2).argmin(1)
+    assert (mid[:, 0] < heads[nearest, 0] - 12.0 + 1e-9).all()
+
+
 def test_tissue_between_unmodelled_joints_is_cartilage(foot_model):
     """The interphalangeal, intercuneiform and intermetatarsal layers are a cartilage continuum
     (thesis Table 2.2.2.1: E 1.01 MPa, nu 0.4), not plantar fat; no cartilage tet lies in an
@@ -258,7 +293,7 @@ def test_toe_flexors_off_loads_the_toes_less_and_the_metatarsal_heads_more(foot_
         step = dataclasses.replace(fm.step(name, 300.0, scale), incrementation=Incrementation(0.25, 1.0, 1e-3, 0.5, 100))
         assert solver.run_step(step).converged
         pad = {s.pair: s for s in contact_states(fm.model)}["FOOT_PAD"]
-        reg = regional_metrics(pad, region_masks(fm.model.nodes, pad.nodes, fm.landmarks), fm.landmarks.frame)
+        reg = regional_metrics(pad, region_masks(fm.model.nodes, pad.nodes, fm.landmarks, u=solver.u), fm.landmarks.frame)
         force[name] = {k: r["force_N"] for k, r in reg.items()}
     base, offc = force["baseline"], force["toe_flexors_off"]
     # shares of the plantar force: the thesis compares the cases at one GRF (623.1 N), where a

@@ -192,7 +192,7 @@ def case_summary(fm, solver, result, case, cfg: Config, wall: float) -> dict:
     pad_state = states.get("FOOT_PAD")
     totals = {}
     if pad_state is not None:
-        masks = region_masks(model.nodes, pad_state.nodes, fm.landmarks)
+        masks = region_masks(model.nodes, pad_state.nodes, fm.landmarks, u=u)
         regions = regional_metrics(pad_state, masks, fm.landmarks.frame)
         # whole-foot plantar totals, in the ground frame (x anterior from the heel, y lateral)
         fz = pad_state.cpress * pad_state.area
@@ -492,7 +492,7 @@ def write_plantar_outputs(fm, solver, cdir: Path, cfg: Config) -> None:
     loc = frame.local(x)
     xy = loc[:, :2]
     ap, ml = ground_frame_shear(st, frame)
-    masks = region_masks(fm.model.nodes, st.nodes, fm.landmarks)
+    masks = region_masks(fm.model.nodes, st.nodes, fm.landmarks, u=solver.u)
     region = np.full(len(st.nodes), "", dtype=object)
     for name, m in masks.items():
         region[m] = name

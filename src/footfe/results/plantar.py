@@ -4,7 +4,10 @@ Each plantar skin node is assigned to the bone nearest to it (distances measured
 component down-weighted, so the bone *above* a skin point wins): calcaneus -> heel (medial/lateral
 of the calcaneus centre), phalanges of ray 1 -> hallux, phalanges of rays 2-5 -> lesser toes, anything
 else -> midfoot; except that skin inside a metatarsal head's ground-plane footprint (the head from
-12 mm behind its centre forwards, with the sesamoids for MTH1) is that head's region, MTHk.
+12 mm behind its centre forwards, with the sesamoids for MTH1) is that head's region, MTHk, and the
+heads tile the forefoot: skin between and beside the footprints, no further back than 12 mm behind
+its nearest head and under no toe or heel bone, is the nearest head's. The regions are drawn on the
+loaded foot (``u``) in the results.
 Pressures in MPa (reported in kPa in tables), forces N, areas mm^2.
 """
 
@@ -22,35 +25,52 @@ REGIONS = ("heel_medial", "heel_lateral", "midfoot", "MTH1", "MTH2", "MTH3", "MT
 
 
 def region_masks(nodes: np.ndarray, skin_nodes: np.ndarray, landmarks, z_weight: float = 0.3,
-                 head_length: float = 12.0) -> dict[str, np.ndarray]:
+                 head_length: float = 12.0, u: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """Boolean masks over ``skin_nodes`` for each of :data:`REGIONS` (``head_length``: mm of skin
-    behind each metatarsal head centre that still counts as that head's region)."""
+    behind each metatarsal head centre that still counts as that head's region).
+
+    ``u`` (displacement, n_nodes x 3): the regions are drawn on the loaded foot, bones and skin
+    where they are at that state, as a pressure platform's masks are drawn on the loaded footprint.
+    On the push-off model the metatarsals slide 4-5 mm back over the skin the pad's friction holds,
+    and in the reference configuration the pressure peak under MTH5 fell behind its footprint
+    (coarse phantom at the target: 408 kPa counted as midfoot, 39 % of the GRF there; drawn on the
+    loaded foot 25 %, and the peak is MTH5's). None: the reference configuration."""
     f = landmarks.frame
+    x = np.asarray(nodes, float) if u is None else np.asarray(nodes, float) + np.asarray(u, float).reshape(-1, 3)
+    centres = head_centres(nodes, landmarks, u)
     names, pts = [], []
     for b in L.BONES:
         if b in ("tibia", "fibula", "talus"):
             continue
         idx = landmarks.bone_nodes[b]
         names += [b] * len(idx)
-        pts.append(nodes[idx])
+        pts.append(x[idx])
     names = np.array(names)
     scale = np.array([1.0, 1.0, z_weight])
     tree = cKDTree(f.local(np.vstack(pts)) * scale)
-    _, near = tree.query(f.local(nodes[skin_nodes]) * scale)
+    _, near = tree.query(f.local(x[skin_nodes]) * scale)
     bone = names[near]
-    loc = f.local(nodes[skin_nodes])
+    loc = f.local(x[skin_nodes])
     masks = {r: np.zeros(len(skin_nodes), bool) for r in REGIONS}
-    calc_c = f.local(nodes[landmarks.bone_nodes["calcaneus"]].mean(0))
+    calc_c = f.local(x[landmarks.bone_nodes["calcaneus"]].mean(0))
     heel = bone == "calcaneus"
     masks["heel_medial"] = heel & (loc[:, 1] < calc_c[1])
     masks["heel_lateral"] = heel & (loc[:, 1] >= calc_c[1])
     # each head's footprint: skin inside the ground-plane outline of the head (and, for MTH1, the
     # sesamoids), whichever bone is nearest in 3-D (with the toes extended, the phalanx bases sit
     # close in front of and below the heads and would otherwise take the skin under them)
-    inside = np.stack([inside_outline(loc[:, :2], head_footprint(nodes, landmarks, k, head_length)) for k in range(1, 6)])
-    heads = np.array([f.local(landmarks[f"MTH{k}"])[:2] for k in range(1, 6)])
+    inside = np.stack([inside_outline(loc[:, :2], head_footprint(x, landmarks, k, head_length, centres[k - 1]))
+                       for k in range(1, 6)])
+    heads = f.local(centres)[:, :2]
     d = np.linalg.norm(loc[None, :, :2] - heads[:, None, :], axis=2)
     owner = np.where(inside.any(axis=0), np.argmin(np.where(inside, d, np.inf), axis=0), -1)
+    # the heads tile the forefoot, as platform masks do: skin between and beside the footprints,
+    # no further back than head_length behind its nearest head and under no toe or heel bone, is
+    # that head's (on the coarse phantom 23 N of the push-off's GRF lay between the footprints)
+    nearest = d.argmin(axis=0)
+    toe_or_heel = np.array([("phalanx" in b) or b == "calcaneus" for b in bone])
+    band = (owner < 0) & ~toe_or_heel & (loc[:, 0] >= heads[nearest, 0] - head_length)
+    owner = np.where(band, nearest, owner)
     for k in range(1, 6):
         masks[f"MTH{k}"] = owner == k - 1
     under_head = owner >= 0
@@ -66,11 +86,26 @@ def region_masks(nodes: np.ndarray, skin_nodes: np.ndarray, landmarks, z_weight:
     return masks
 
 
-def head_footprint(nodes: np.ndarray, landmarks, k: int, head_length: float = 12.0) -> np.ndarray:
+def head_centres(nodes: np.ndarray, landmarks, u: np.ndarray | None = None) -> np.ndarray:
+    """(5, 3) centres of MTH1-5 (mm): the landmarks, moved with the nearest node of their
+    metatarsal when a displacement ``u`` is given."""
+    c = np.array([landmarks[f"MTH{k}"] for k in range(1, 6)], float)
+    if u is None:
+        return c
+    u = np.asarray(u, float).reshape(-1, 3)
+    for k in range(1, 6):
+        mt = landmarks.bone_nodes[f"metatarsal{k}"]
+        c[k - 1] += u[mt[cKDTree(np.asarray(nodes, float)[mt]).query(c[k - 1])[1]]]
+    return c
+
+
+def head_footprint(nodes: np.ndarray, landmarks, k: int, head_length: float = 12.0,
+                   centre: np.ndarray | None = None) -> np.ndarray:
     """Ground-plane (anterior, lateral) points of metatarsal head k: the metatarsal's nodes no
-    further back than ``head_length`` mm behind the head centre, plus the sesamoids for k = 1."""
+    further back than ``head_length`` mm behind the head centre (``centre``, default the
+    landmark), plus the sesamoids for k = 1."""
     f = landmarks.frame
-    c = f.local(landmarks[f"MTH{k}"])
+    c = f.local(landmarks[f"MTH{k}"] if centre is None else centre)
     mt = f.local(np.asarray(nodes, float)[landmarks.bone_nodes[f"metatarsal{k}"]])
     head = mt[mt[:, 0] >= c[0] - head_length]
     if k == 1:
