@@ -85,14 +85,14 @@ def test_run_writes_a_consistent_results_folder(run_dir):
     assert r.exit_code == 0 and (run_dir / "report.html").exists()
 
 
-def _muscle_resultant(run_dir, tmf):
+def _muscle_resultant(run_dir, tmf, muscle_scale=None):
     from footfe.config import load_config
     from footfe.mesh.tetmesh import TetMesh
     from footfe.model.build import build_foot_model
 
     cfg = load_config(run_dir / "config.yaml")
     fm = build_foot_model(TetMesh.load_npz(run_dir / "mesh" / "foot.npz"), TetMesh.load_npz(run_dir / "mesh" / "pad.npz"), cfg)
-    return fm.loads(tmf).vector(fm.model.n_dof).reshape(-1, 3).sum(axis=0)
+    return fm.loads(tmf, muscle_scale).vector(fm.model.n_dof).reshape(-1, 3).sum(axis=0)
 
 
 def test_each_converged_increment_reports_its_tmf_and_grf_so_far(run_dir):
@@ -113,3 +113,76 @@ def test_resume_skips_finished_cases_and_existing_folder_is_protected(run_dir):
     assert r.exit_code == 0 and "already solved, skipped" in r.output
     r2 = CliRunner().invoke(app, ["run", "-o", str(run_dir)])
     assert r2.exit_code != 0 and "--resume" in r2.output
+
+
+# ---------------------------------------------------------------------------------------------
+# The plausibility checks of issue 5 on the coarse phantom's push-off itself, both cases at the
+# thesis's 623.1 N: `footfe run` with no arguments (about 6 minutes on a 2-core machine).
+
+TARGET = 623.1
+
+
+@pytest.fixture(scope="module")
+def pushoff_dir(tmp_path_factory):
+    d = tmp_path_factory.mktemp("pushoff")
+    r = CliRunner().invoke(app, ["run", "-o", str(d / "out")])
+    assert r.exit_code == 0, r.output[-3000:]
+    return d / "out"
+
+
+def _case(run_dir, name):
+    return json.loads((run_dir / name / "summary.json").read_text())
+
+
+def test_pushoff_reaches_the_target_grf_in_equilibrium_with_tension_only_members(pushoff_dir):
+    assert json.loads((pushoff_dir / "summary.json").read_text())["converged"]
+    for name in ("baseline", "toe_flexors_off"):
+        s = _case(pushoff_dir, name)
+        assert s["converged"], s["message"]
+        assert s["grf_N"]["vertical"] == pytest.approx(TARGET, rel=0.01)
+        # every muscle's force is its PCSA share of the TMF (eq. 2.13), the thesis's table at 2382 N
+        mf = s["muscle_forces_N"]
+        if name == "baseline":
+            shares = np.array([1620, 267, 130, 81, 91, 193]) / 2382.0
+            assert np.allclose(list(mf.values()), shares * s["tmf_N"], rtol=1e-6)
+        else:
+            assert mf["flexor hallucis longus"] == 0 and mf["flexor digitorum longus"] == 0
+        # muscle forces + fixed-support reactions + the ground's contact force balance within 0.5 %
+        nodal = np.loadtxt(pushoff_dir / name / "nodal.csv", delimiter=",", skiprows=1)
+        scale = None if name == "baseline" else {"flexor hallucis longus": 0.0, "flexor digitorum longus": 0.0}
+        resultant = _muscle_resultant(pushoff_dir, s["tmf_N"], scale)
+        assert np.linalg.norm(nodal[:, 4:7].sum(axis=0) + resultant) <= 0.005 * np.linalg.norm(resultant)
+        # no ligament, fascia band or tendon pushes
+        assert all(t["max_force_N"] >= 0 for t in s["trusses"].values())
+        assert all(v["max_force_N"] >= 0 for v in s["ligaments"].values())
+        assert all(t["tension_N"] >= 0 for t in s["tendons"].values())
+
+
+def test_pushoff_loads_the_forefoot_with_physiological_pressures(pushoff_dir):
+    """Heel off, the forefoot (heads and toes) carrying at least 80 % of the plantar force, the
+    sub-MTH2 peak under the barefoot in-vivo 0.36 +/- 0.10 MPa (a soft pad lowers it) but above
+    0.1 MPa, and the toe-flexors-off case loading the toes less and the heads more (thesis)."""
+    force = {}
+    for name in ("baseline", "toe_flexors_off"):
+        r = _case(pushoff_dir, name)["plantar_regions"]
+        f = {k: v["force_N"] for k, v in r.items()}
+        total = sum(f.values())
+        assert f["heel_medial"] == 0 and f["heel_lateral"] == 0
+        heads = sum(f[f"MTH{k}"] for k in range(1, 6))
+        toes = f["hallux"] + f["lesser_toes"]
+        assert heads + toes >= 0.8 * total, f
+        assert 100.0 < r["MTH2"]["peak_pressure_kPa"] < 460.0
+        force[name] = heads, toes
+    assert force["toe_flexors_off"][1] < force["baseline"][1] and force["toe_flexors_off"][0] > force["baseline"][0]
+    # the second metatarsal stays near its posed 25 deg (thesis: 26.8 deg after loading)
+    assert abs(_case(pushoff_dir, "baseline")["metatarsal2_angle_deg"]["loaded"] - 25.0) < 5.0
+
+
+@pytest.mark.xfail(strict=True, reason="issue 5: the midfoot gives way and joints close through their cartilage onto "
+                   "the bone stop (talocrural 1.29 mm at 134 MPa on the coarse phantom)")
+def test_pushoff_bones_do_not_interpenetrate(pushoff_dir):
+    """No articular contact closes more than 0.2 mm past bone-on-bone (COPEN < 0: the cartilage
+    layer squeezed out and the bones overlapping), a fifth of the phantom's 1.1 mm joint space."""
+    for name in ("baseline", "toe_flexors_off"):
+        worst = {p["pair"]: p["max_penetration_mm"] for p in _case(pushoff_dir, name)["contact_pairs"] if p["pair"] != "FOOT_PAD"}
+        assert max(worst.values()) <= 0.2, worst
