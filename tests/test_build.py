@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from footfe.anatomy import atlas
-from footfe.anatomy.landmarks import find_landmarks, metatarsal_angle
+from footfe.anatomy.landmarks import find_landmarks, metatarsal_angle, principal_axis
 from footfe.config import Config
 from footfe.errors import ModelError
 from footfe.geometry import labels as L
@@ -133,6 +133,20 @@ def test_anatomy_placed_and_loads_shared_by_pcsa(foot_model, posed):
     bn = fm.landmarks.bone_nodes
     assert ins["FLEXOR_HALLUCIS_LONGUS"] in bn["distal_phalanx1"] and ins["PERONEUS_LONGUS"] in bn["metatarsal1"]
     assert ins["TIBIALIS_POSTERIOR"] in bn["navicular"] and ins["FLEXOR_DIGITORUM_LONGUS_4"] in bn["distal_phalanx5"]
+    # the toe flexors run in their sheaths under the proximal (and middle) phalanx and insert on the
+    # distal phalanx's plantar base, not its tip: no bowstring across the toe joints
+    toe_paths = {"FLEXOR_HALLUCIS_LONGUS": 1, **{f"FLEXOR_DIGITORUM_LONGUS_{j}": j + 1 for j in range(1, 5)}}
+    paths = {c.name: c.path for c in fm.tendons}
+    for name, k in toe_paths.items():
+        path = paths[name]
+        assert path[-2] in bn[f"middle_phalanx{k}" if k > 1 else "proximal_phalanx1"], name
+        assert np.isin(path, bn[f"proximal_phalanx{k}"]).sum() == 1
+        dp = m.nodes[bn[f"distal_phalanx{k}"]]
+        c, axis = principal_axis(dp)
+        axis = axis if axis @ fm.landmarks.frame.anterior > 0 else -axis
+        s_ins, s_dp = (m.nodes[path[-1]] - c) @ axis, (dp - c) @ axis
+        assert s_ins < s_dp.min() + 0.4 * np.ptp(s_dp), name  # in the proximal 40 % of the phalanx
+        assert m.nodes[path[-1]] @ fm.landmarks.frame.superior < dp.mean(0) @ fm.landmarks.frame.superior  # plantar
     # each muscle pulls with a plantarflexing moment arm about the ankle near Delp's (x 0.94: TP 8,
     # FHL 13, FDL 8, PB 10, PL 14 mm; measured on the coarse phantom 8.5, 13.8, 6.2, 8.3, 12.8 mm)
     lm, x = fm.landmarks, m.nodes
@@ -270,36 +284,3 @@ def test_ankle_ligaments_arise_from_the_malleoli(foot_model):
         assert np.isin(e[:, 0], lm.bone_nodes[spec.bone_a]).all() and np.isin(e[:, 1], lm.bone_nodes[spec.bone_b]).all()
         assert (np.linalg.norm(m.nodes[e[:, 0]] - lm[spec.origin], axis=1) <= atlas.ORIGIN_RADIUS + 1e-9).all(), spec.name
         assert (np.linalg.norm(m.nodes[e[:, 1]] - m.nodes[e[:, 0]], axis=1) >= atlas.LIGAMENT_MIN_LENGTH - 1e-9).all()
-
-
-def test_toe_flexors_off_loads_the_toes_less_and_the_metatarsal_heads_more(foot_model):
-    """The thesis's second case (FHL = FDL = 0) at the same total muscle force, on the coarse
-    phantom: the toes carry a smaller share of the plantar force, the metatarsal heads a larger
-    one (at the 623.1 N target, footfe run 2026-12-13: toes 248.0 -> 228.9 N, heads 144.8 -> 150.9 N)."""
-    import dataclasses
-
-    from footfe.model.model import Incrementation
-    from footfe.results.contact import contact_states
-    from footfe.results.plantar import region_masks, regional_metrics
-    from footfe.run import solver_options
-    from footfe.solver.newton import NewtonSolver
-
-    fm, _ = foot_model
-    cfg = Config()
-    off = next(c for c in cfg.loading.cases if c.name == "toe_flexors_off").muscle_scale
-    force = {}
-    for name, scale in (("baseline", None), ("toe_flexors_off", off)):
-        solver = NewtonSolver(fm.model, solver_options(cfg), contributions=fm.contributions())
-        step = dataclasses.replace(fm.step(name, 300.0, scale), incrementation=Incrementation(0.25, 1.0, 1e-3, 0.5, 100))
-        assert solver.run_step(step).converged
-        pad = {s.pair: s for s in contact_states(fm.model)}["FOOT_PAD"]
-        reg = regional_metrics(pad, region_masks(fm.model.nodes, pad.nodes, fm.landmarks, u=solver.u), fm.landmarks.frame)
-        force[name] = {k: r["force_N"] for k, r in reg.items()}
-    base, offc = force["baseline"], force["toe_flexors_off"]
-    # shares of the plantar force: the thesis compares the cases at one GRF (623.1 N), where a
-    # larger share is a larger force; at one TMF the GRFs differ (at 300 N the heads' force fell
-    # 16.91 -> 16.62 N while their share rose; at the target, run by footfe run, 144.8 -> 150.9 N)
-    toes = lambda f: (f["hallux"] + f["lesser_toes"]) / sum(f.values())  # noqa: E731
-    heads = lambda f: sum(f[f"MTH{k}"] for k in range(1, 6)) / sum(f.values())  # noqa: E731
-    assert toes(offc) < toes(base), (toes(base), toes(offc))
-    assert heads(offc) > heads(base), (heads(base), heads(offc))

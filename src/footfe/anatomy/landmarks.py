@@ -65,6 +65,26 @@ def principal_axis(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return c, v[:, -1]
 
 
+def plantar_along(x: np.ndarray, frame: FootFrame, lo: float, hi: float) -> np.ndarray:
+    """The most plantar of the points ``x`` (a bone's nodes) lying between fractions ``lo`` and
+    ``hi`` of its length along its principal axis, counted from its posterior end.
+
+    >>> f = FootFrame(np.zeros(3), np.array([1.0, 0, 0]), np.array([0, 1.0, 0]), np.array([0, 0, 1.0]))
+    >>> x = np.array([[0.0, 0, 0], [5, 0, -1], [5, 0, 1], [10, 0, -2]])
+    >>> plantar_along(x, f, 0.3, 0.7).tolist()
+    [5.0, 0.0, -1.0]
+    """
+    c, axis = principal_axis(x)
+    if axis @ frame.anterior < 0:
+        axis = -axis
+    s = (x - c) @ axis
+    t = (s - s.min()) / max(float(np.ptp(s)), 1e-12)
+    sel = x[(t >= lo) & (t <= hi)]
+    if not len(sel):
+        sel = x
+    return sel[np.argmin(frame.local(sel)[:, 2])]
+
+
 def find_landmarks(mesh, overrides: dict[str, list[float]] | None = None) -> Landmarks:
     """Foot frame and landmarks of a labelled foot mesh (``footfe.mesh.tetmesh.TetMesh``)."""
     nodes = mesh.nodes
@@ -105,7 +125,13 @@ def find_landmarks(mesh, overrides: dict[str, list[float]] | None = None) -> Lan
         pp = nodes[bones[f"proximal_phalanx{k}"]]
         pts[f"PP{k}_base_plantar"] = pp[np.argmax(frame.local(pp) @ np.array([-1.0, 0.0, -0.6]))]
         dp = nodes[bones[f"distal_phalanx{k}"]]
-        pts[f"DP{k}_plantar"] = dp[np.argmax(frame.local(dp) @ np.array([0.2, 0.0, -1.0]))]
+        # the long flexors' sheath and insertion: plantar mid-shaft of the proximal (and middle)
+        # phalanx, where the fibrous sheath holds the tendon to the bone, and the plantar base of
+        # the distal phalanx, where FHL and the FDL slips insert (Gray's Anatomy)
+        pts[f"PP{k}_plantar"] = plantar_along(nodes[bones[f"proximal_phalanx{k}"]], frame, 0.35, 0.65)
+        if k > 1:
+            pts[f"MP{k}_plantar"] = plantar_along(nodes[bones[f"middle_phalanx{k}"]], frame, 0.3, 0.7)
+        pts[f"DP{k}_base_plantar"] = plantar_along(dp, frame, 0.0, 0.35)
     pts["calcaneal_tuberosity_medial"] = extreme("calcaneus", (-0.3, -0.5, -1.0))
     pts["calcaneus_posterior"] = extreme("calcaneus", (-1.0, 0.0, 0.3))
     pts["navicular_tuberosity"] = extreme("navicular", (0.0, -1.0, -0.3))

@@ -517,10 +517,24 @@ def build_foot_model(foot, pad, cfg: Config) -> FootModel:
         ends.append(nodes[chain[0]] + MUSCLE_END * d)
         slips = []
         for bone_name in r["insertions"]:
-            target = lm[f"DP{bone_name[-1]}_plantar"] if bone_name.startswith("distal") else (
-                lm[f"MTB{bone_name[-1]}"] if bone_name.startswith("metatarsal") else lm["navicular_tuberosity"])
+            sheath = []
+            if bone_name.startswith("distal"):
+                # FHL and the FDL slips run in the toe's fibrous sheath under the proximal (and middle)
+                # phalanx to the distal phalanx's plantar base (Delp's route: P6 under the toes, P7-P8
+                # along them). Straight from the metatarsal head to the phalanx's tip, the tendon was
+                # a bowstring across both toe joints: its pull compressed the toe like a column, the
+                # hallux's distal phalanx turned 60 deg (52 deg of adduction) on its interphalangeal
+                # layer at the target and swung sideways every other Newton iteration from ~2 kN
+                k = bone_name[-1]
+                sheath = [_snap(nodes, lm.bone_nodes[f"proximal_phalanx{k}"], lm[f"PP{k}_plantar"])]
+                if k != "1":
+                    sheath.append(_snap(nodes, lm.bone_nodes[f"middle_phalanx{k}"], lm[f"MP{k}_plantar"]))
+                target = lm[f"DP{k}_base_plantar"]
+            else:
+                target = lm[f"MTB{bone_name[-1]}"] if bone_name.startswith("metatarsal") else lm["navicular_tuberosity"]
             ins = _snap(nodes, lm.bone_nodes[bone_name], target)
-            slips.append([end, *chain] + ([ins] if ins != chain[-1] else []))
+            path = [end, *chain, *sheath, ins]
+            slips.append([n for i, n in enumerate(path) if i == 0 or n != path[i - 1]])
         key = name.upper().replace(" ", "_")
         for k, path in enumerate(slips):  # the slips of one tendon share its cross-section
             tendons.append(SlidingCable(key if len(slips) == 1 else f"{key}_{k + 1}", np.array(path),
