@@ -117,7 +117,7 @@ def test_resume_skips_finished_cases_and_existing_folder_is_protected(run_dir):
 
 # ---------------------------------------------------------------------------------------------
 # The plausibility checks of issue 5 on the coarse phantom's push-off itself, both cases at the
-# thesis's 623.1 N: `footfe run` with no arguments (about 6 minutes on a 2-core machine).
+# thesis's 623.1 N: `footfe run` with no arguments (about 4.5 minutes on a 2-core machine).
 
 TARGET = 623.1
 

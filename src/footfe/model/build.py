@@ -523,8 +523,9 @@ def build_foot_model(foot, pad, cfg: Config) -> FootModel:
                 # phalanx to the distal phalanx's plantar base (Delp's route: P6 under the toes, P7-P8
                 # along them). Straight from the metatarsal head to the phalanx's tip, the tendon was
                 # a bowstring across both toe joints: its pull compressed the toe like a column, the
-                # hallux's distal phalanx turned 60 deg (52 deg of adduction) on its interphalangeal
-                # layer at the target and swung sideways every other Newton iteration from ~2 kN
+                # hallux's distal phalanx turned 58-60 deg (52 of them adduction) on its interphalangeal
+                # layer at the target (8 with the sheath) and swung sideways every other Newton
+                # iteration from ~2 kN (coarse phantom; the baseline's iterations 111 -> 95)
                 k = bone_name[-1]
                 sheath = [_snap(nodes, lm.bone_nodes[f"proximal_phalanx{k}"], lm[f"PP{k}_plantar"])]
                 if k != "1":

@@ -66,7 +66,8 @@ def region_masks(nodes: np.ndarray, skin_nodes: np.ndarray, landmarks, z_weight:
     owner = np.where(inside.any(axis=0), np.argmin(np.where(inside, d, np.inf), axis=0), -1)
     # the heads tile the forefoot, as platform masks do: skin between and beside the footprints,
     # no further back than head_length behind its nearest head and under no toe or heel bone, is
-    # that head's (on the coarse phantom 23 N of the push-off's GRF lay between the footprints)
+    # that head's (on the coarse phantom, drawn on the loaded foot: 65 N of the push-off's 640 N
+    # lay between the footprints and up to 12 mm behind the heads' centres, counted as midfoot)
     nearest = d.argmin(axis=0)
     toe_or_heel = np.array([("phalanx" in b) or b == "calcaneus" for b in bone])
     band = (owner < 0) & ~toe_or_heel & (loc[:, 0] >= heads[nearest, 0] - head_length)
