@@ -57,3 +57,17 @@ def test_bad_measured_pressure_config(tmp_path, body, match):
     f.write_text("0 1\n")
     with pytest.raises(ConfigError, match=match):
         load_config_text("results: {measured_pressure: " + body.format(f=f) + "}")
+
+
+def test_initial_increment_defaults_per_resolution():
+    """Left null, the first TMF increment comes per resolution (footfe.run.INITIAL_INCREMENT): one
+    for every resolution the config accepts; a number in the config wins."""
+    import typing
+
+    from footfe.config import Config, load_config_text
+    from footfe.run import INITIAL_INCREMENT
+
+    assert Config().solver.initial_increment is None
+    resolutions = typing.get_args(Config.model_fields["resolution"].annotation)
+    assert set(INITIAL_INCREMENT) == set(resolutions) and INITIAL_INCREMENT["coarse"] == 0.2
+    assert load_config_text("solver: {initial_increment: 0.1}").solver.initial_increment == 0.1

@@ -129,10 +129,10 @@ class SolverConfig(_Strict):
         "was cycling (measured: residual 0.3-2 N from iteration 3 to 25)"))
     divergence_checks: int = Field(3, ge=1, description="consecutive residual increases taken as divergence")
     easy_iterations: int = Field(12, ge=1, description="increments converging in at most this many iterations (twice in a row) grow x1.5")
-    initial_increment: float = Field(0.2, gt=0, le=1, description=(
-        "first increment of each TMF trial, fraction of the step to its guess (0.2 of half the thesis TMF: 238 N). "
-        "Measured on two coarse meshes, both cases: 454 Newton iterations in all instead of 534 with 0.05 (one "
-        "cutback among them); 0.4 failed its stabilised first increment after 31 iterations"))
+    initial_increment: float | None = Field(None, gt=0, le=1, description=(
+        "first increment of each TMF trial, fraction of the step to its guess; null: 0.2 at coarse (238 N of TMF: "
+        "on two meshes, both cases, 454 Newton iterations in all instead of 534 with 0.05; 0.4 failed its "
+        "stabilised first increment), 0.05 at standard (there 0.2 failed it after 33 iterations, about 8 min)"))
     stabilize: float | None = Field(1e-4, gt=0, lt=1, description=(
         "the first increment is held by a spring of this x each node's own stiffness to its start, then "
         "solved again without it (ABAQUS's STABILIZE): the unloaded skeleton is a mechanism until its "

@@ -44,6 +44,10 @@ class RunError(FootFEError, RuntimeError):
 
 
 PAD_SIZE = {"coarse": 4.0, "standard": 2.0}  # in-plane pad element size, mm
+#: first increment of a TMF trial (fraction of the step to its guess) when the config leaves it null:
+#: the standard model's stabilised first increment fails at 0.2 (33 iterations, ~8 min), the
+#: coarse one converges at 0.2 in 24-29 (and saves 15 % of a case's iterations against 0.05)
+INITIAL_INCREMENT = {"coarse": 0.2, "standard": 0.05}
 
 
 def phantom_params(cfg: Config):
@@ -361,7 +365,7 @@ def run(cfg: Config, out: Path | None = None, resume: bool = False, overwrite: b
                 trials.append({"tmf": float(tmf), "grf_z": float(grf[2]), "u": solver.u.copy(),
                                "rf": solver.reactions().copy(), "contact": point_fields(fm.model)})
 
-        fm.initial_increment = cfg.solver.initial_increment
+        fm.initial_increment = cfg.solver.initial_increment or INITIAL_INCREMENT[cfg.resolution]
         result = find_tmf(fm, solver, cfg.loading.target_grf, cfg.loading.grf_tolerance, case.muscle_scale,
                           tmf0=tmf0 if tmf0 is not None else cfg.loading.initial_tmf, max_trials=cfg.loading.max_trials,
                           log=lambda m, name=case.name: log(f"  [{name}] {m}"), on_trial=record_trial, progress=progress,
