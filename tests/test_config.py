@@ -6,7 +6,17 @@ from footfe.config import ConfigError, default_config_yaml, load_config, load_co
 def test_default_yaml_round_trips_to_the_thesis_defaults():
     cfg = load_config_text(default_config_yaml())
     assert cfg.loading.target_grf == 623.1 and cfg.pad.thickness == 6.8 and cfg.materials.soft_tissue["alpha"] == [5.5]
+    assert [c.name for c in cfg.loading.cases] == ["baseline"]  # what `footfe run` with no arguments solves
+
+
+def test_the_thesis_cases_example_defines_both_cases_and_keeps_every_other_default():
+    from pathlib import Path
+
+    cfg = load_config(Path(__file__).resolve().parents[1] / "examples" / "thesis_cases.yaml")
     assert [c.name for c in cfg.loading.cases] == ["baseline", "toe_flexors_off"]
+    assert cfg.loading.cases[1].muscle_scale == {"flexor hallucis longus": 0.0, "flexor digitorum longus": 0.0}
+    base = load_config_text("")
+    assert cfg.model_dump(exclude={"loading": {"cases"}}) == base.model_dump(exclude={"loading": {"cases"}})
 
 
 @pytest.mark.parametrize(
@@ -19,6 +29,8 @@ def test_default_yaml_round_trips_to_the_thesis_defaults():
         ("scan: /no/such/scan.nii", "does not exist"),
         ("[1, 2]", "must be a mapping"),
         ("a: [", "not valid YAML"),
+        ("loading: {cases: [{name: a}, {name: a}]}", r"loading.cases: .*case names must be unique .*repeated: a"),
+        ("loading: {cases: []}", r"loading.cases: List should have at least 1 item"),
     ],
 )
 def test_bad_config_names_key_and_allowed_values(text, match):

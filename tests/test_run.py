@@ -2,12 +2,15 @@
 benchmark, not a test): every stage runs, the outputs are consistent, resume skips finished cases."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 from typer.testing import CliRunner
 
 from footfe.cli import app
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 pytest.importorskip("pygalmesh")
 
@@ -108,6 +111,13 @@ def test_each_converged_increment_reports_its_tmf_and_grf_so_far(run_dir):
     assert float(rows[-1].group(1)) == pytest.approx(s["tmf_N"], abs=0.05)
 
 
+def test_a_case_the_config_does_not_define_is_refused_before_anything_is_written(tmp_path):
+    r = CliRunner().invoke(app, ["run", "--case", "toe_flexors_off", "-o", str(tmp_path / "out")])
+    assert r.exit_code != 0
+    assert "toe_flexors_off" in r.output and "baseline" in r.output and "examples/thesis_cases.yaml" in r.output
+    assert not (tmp_path / "out").exists()
+
+
 def test_resume_skips_finished_cases_and_existing_folder_is_protected(run_dir):
     r = CliRunner().invoke(app, ["run", "--resume", str(run_dir)])
     assert r.exit_code == 0 and "already solved, skipped" in r.output
@@ -117,7 +127,8 @@ def test_resume_skips_finished_cases_and_existing_folder_is_protected(run_dir):
 
 # ---------------------------------------------------------------------------------------------
 # The plausibility checks of issue 5 on the coarse phantom's push-off itself, both cases at the
-# thesis's 623.1 N: `footfe run` with no arguments (about 4.5 minutes on a 2-core machine).
+# thesis's 623.1 N: `footfe run examples/thesis_cases.yaml` (the no-argument run's baseline plus
+# the toe flexors off; about 4.5 minutes on a 2-core machine).
 
 TARGET = 623.1
 
@@ -125,7 +136,7 @@ TARGET = 623.1
 @pytest.fixture(scope="module")
 def pushoff_dir(tmp_path_factory):
     d = tmp_path_factory.mktemp("pushoff")
-    r = CliRunner().invoke(app, ["run", "-o", str(d / "out")])
+    r = CliRunner().invoke(app, ["run", str(EXAMPLES / "thesis_cases.yaml"), "-o", str(d / "out")])
     assert r.exit_code == 0, r.output[-3000:]
     return d / "out"
 

@@ -101,10 +101,20 @@ class LoadingConfig(_Strict):
     cartilage_clearance: float = Field(2.5, ge=0, description="soft tissue with every node within this distance of two bones that no contact pair models (interphalangeal, intercuneiform, Lisfranc, intermetatarsal and sesamoid joints) is cartilage, a continuum with the cartilage's E and nu (thesis Table 2.2.2.1), not plantar fat; 0: off, mm")
     achilles_glides: bool = Field(True, description="the Achilles tendon slides in its paratenon: bonded to the calcaneus only, not to the soft tissue round it (bonded, it dragged a third of its force into the fixed leg cut)")
     achilles_free_radius: float = Field(0.0, ge=0, description="soft tissue of the cut within this distance of the Achilles is not fixed, mm (for a tendon bonded to the tissue, achilles_glides false: fixed right next to the loaded tendon, that tissue is sheared inside out)")
-    cases: list[CaseConfig] = [
-        CaseConfig(name="baseline"),
-        CaseConfig(name="toe_flexors_off", muscle_scale={"flexor hallucis longus": 0.0, "flexor digitorum longus": 0.0}),
-    ]
+    cases: list[CaseConfig] = Field([CaseConfig(name="baseline")], min_length=1, description=(
+        "loading cases, each solved to the target GRF; muscle_scale multiplies a muscle's PCSA share "
+        "(0 = off). The thesis's second case, the toe flexors off, is "
+        "{name: toe_flexors_off, muscle_scale: {flexor hallucis longus: 0.0, flexor digitorum longus: 0.0}} "
+        "(examples/thesis_cases.yaml runs both)"))
+
+    @field_validator("cases")
+    @classmethod
+    def _unique_case_names(cls, v: list[CaseConfig]) -> list[CaseConfig]:
+        names = [c.name for c in v]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:  # each case writes its own folder DIR/<name>
+            raise ValueError(f"case names must be unique (each gets its own results folder); repeated: {', '.join(dup)}")
+        return v
 
 
 class SolverConfig(_Strict):

@@ -301,6 +301,11 @@ def run(cfg: Config, out: Path | None = None, resume: bool = False, overwrite: b
     from footfe.solver.newton import NewtonSolver
 
     t_start = time.perf_counter()
+    unknown = sorted(set(cases or ()) - {c.name for c in cfg.loading.cases})
+    if unknown:  # checked before anything is built or written
+        raise RunError(f"--case {', '.join(unknown)}: not a loading case of this config (it has "
+                       f"{', '.join(c.name for c in cfg.loading.cases)}); define it under loading.cases, as "
+                       "examples/thesis_cases.yaml does for toe_flexors_off")
     out = Path(out or cfg.output)
     if out.exists() and any(out.iterdir()) and not (resume or overwrite):
         raise RunError(f"results folder {str(out)!r} exists and is not empty; use --resume {out} to continue it, "
