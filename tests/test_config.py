@@ -83,3 +83,18 @@ def test_initial_increment_defaults_per_resolution():
     resolutions = typing.get_args(Config.model_fields["resolution"].annotation)
     assert set(INITIAL_INCREMENT) == set(resolutions) and INITIAL_INCREMENT["coarse"] == 0.2
     assert load_config_text("solver: {initial_increment: 0.1}").solver.initial_increment == 0.1
+
+
+def test_max_increment_defaults_per_resolution():
+    """Left null, the largest TMF increment comes per resolution (footfe.run.MAX_INCREMENT, N)."""
+    import typing
+
+    from footfe.config import Config, load_config_text
+    from footfe.run import MAX_INCREMENT
+
+    assert Config().solver.max_increment is None
+    assert set(MAX_INCREMENT) == set(typing.get_args(Config.model_fields["resolution"].annotation))
+    assert MAX_INCREMENT["coarse"] == 550.0
+    assert load_config_text("solver: {max_increment: 300}").solver.max_increment == 300
+    with pytest.raises(ConfigError, match="max_increment"):
+        load_config_text("solver: {max_increment: -1}")

@@ -280,6 +280,45 @@ def test_stabilised_first_increment_ends_at_the_exact_equilibrium_of_a_mechanism
     spring = float(first.split("spring forces ")[1].split(" N")[0])
     assert spring > 0.1 * F / 2                                      # measured: ~10 N at half the load
     assert all("stabilised" not in r.reason for r in recs[1:])      # the first increment only
+    assert "stages" not in first                                     # released at once
+
+
+def test_a_failed_one_step_spring_release_is_retried_in_decades_from_the_held_state(monkeypatch):
+    """When the springs' release at once fails, the held state is released again through x0.1 and
+    x0.01 and still ends at the exact equilibrium (the string of the test above), saying so."""
+    from scipy.optimize import brentq
+
+    import footfe.solver.newton as newton
+    from footfe.materials.truss import TrussElastic
+    from footfe.model.model import TrussBlock
+
+    L, E, A, F = 100.0, 260.0, 18.4, 50.0
+    nodes = np.array([[-L, 0, 0], [0, 0, 0], [L, 0, 0.0]])
+    string = TrussBlock("string", np.array([[0, 1], [1, 2]]), TrussElastic(E, smoothing=1e-3), A)
+    bc = Boundary(np.array([0, 0, 0, 2, 2, 2, 1]), np.array([0, 1, 2, 0, 1, 2, 2]), np.zeros(7))
+    step = Step("pull", bc, NodalLoads(np.array([4]), np.array([F])), Incrementation(0.5, 1.0, 1e-3, 1.0))
+    v = brentq(lambda v: 2 * E * A * (np.hypot(L, v) / L - 1) * v / np.hypot(L, v) - F, 1e-6, L)
+    springs, starts, real = [], [], newton._increment
+
+    def release_fails_once(system, lin, part, u_conv, *a, **k):
+        springs.append(None if system.stabilization is None else float(system.stabilization[0].max()))
+        starts.append(u_conv.copy())
+        if springs == [springs[0], None]:  # the first solve without springs: pretend it cycled
+            rec = a[5]
+            rec.iterations, rec.reason = 16, "no convergence in 16 iterations (test)"
+            return u_conv + 1.0, False, None
+        return real(system, lin, part, u_conv, *a, **k)
+
+    monkeypatch.setattr(newton, "_increment", release_fails_once)
+    recs = []
+    sol = solve(Model(nodes, [], [string], steps=[step]),
+                SolverOptions(stabilize=1e-2, check_constraints=False, residual_tol=1e-8), on_increment=recs.append)
+    assert sol.converged and sol.u[1, 1] == pytest.approx(v, rel=1e-7)
+    k = springs[0]
+    assert springs[:5] == [k, None, pytest.approx(0.1 * k), pytest.approx(0.01 * k), None]
+    assert np.array_equal(starts[2], starts[1])  # the decades start from the held state, not the failed one
+    assert "released in 3 stages after the release at once: no convergence in 16 iterations (test)" in recs[0].reason
+    assert recs[0].iterations >= 16  # the failed attempt's iterations are counted
 
 
 def test_a_crawling_step_stops_with_a_report_after_stall_increments(monkeypatch):

@@ -149,3 +149,20 @@ def test_the_landing_is_the_parabola_through_the_last_three_points_where_it_cros
     assert _landing([(1.0, 1.0), (2.0, 0.9)], 4.5) is None
     # beyond twice the last increment the parabola is not trusted: the secant
     assert _landing(pts, 9.0) == pytest.approx(2.0 + (9.0 - g(2.0)) * 0.5 / (g(2.0) - g(1.5)), rel=1e-12)
+
+
+def test_max_increment_caps_every_increment_in_n_of_tmf_and_still_lands_the_target():
+    """With ``max_increment`` no converged increment carries more than that much TMF (the step
+    runs towards 10 x the guess, so uncapped they grow to several times it), and the trial still
+    lands the GRF within 1 %."""
+    toy = _Toy(initial_increment=0.05)
+    recs = []
+    solver = NewtonSolver(toy.model, SolverOptions(), on_increment=recs.append)
+    r = find_tmf(toy, solver, target=1.0, rel_tol=0.01, tmf0=0.5, max_increment=0.1)
+    assert r.converged, r.message
+    assert abs(r.grf[2] - 1.0) <= 0.01
+    steps = [x.dt * 10 * 0.5 for x in recs if x.converged and x.step == "tmf trial 1"]  # N of TMF
+    assert max(steps) <= 0.1 * (1 + 1e-9) and max(steps) > 0.09  # capped, and the cap was reached
+    free, toy2 = [], _Toy(initial_increment=0.05)
+    find_tmf(toy2, NewtonSolver(toy2.model, SolverOptions(), on_increment=free.append), target=1.0, rel_tol=0.01, tmf0=0.5)
+    assert max(x.dt * 10 * 0.5 for x in free if x.converged) > 0.15  # the premise: uncapped they grow past it

@@ -143,10 +143,17 @@ class SolverConfig(_Strict):
         "first increment of each TMF trial, fraction of the step to its guess; null: 0.2 at coarse (238 N of TMF: "
         "on two meshes, both cases, 454 Newton iterations in all instead of 534 with 0.05; 0.4 failed its "
         "stabilised first increment), 0.05 at standard (there 0.2 failed it after 33 iterations, about 8 min)"))
-    stabilize: float | None = Field(1e-4, gt=0, lt=1, description=(
+    max_increment: float | None = Field(None, gt=0, description=(
+        "largest increment of a TMF trial, N of TMF; null: footfe.run.MAX_INCREMENT's for the resolution "
+        "(coarse 550 N: there the +804 N increments from 2.5 kN failed in 2 of 3 fresh runs, 16 or 12 "
+        "iterations and a cutback to 201 N each, while the +536 N ones before them converged in 7-10; "
+        "standard: none)"))
+    stabilize: float | None = Field(1e-5, gt=0, lt=1, description=(
         "the first increment is held by a spring of this x each node's own stiffness to its start, then "
         "solved again without it (ABAQUS's STABILIZE): the unloaded skeleton is a mechanism until its "
-        "joints close; null: off"))
+        "joints close; null: off. 1e-5 lets the held foot move nearly as far as the free one (4 coarse "
+        "meshes: the first increment 18 iterations, 20-21 s; 1e-4 held it 4 mm short of where it went, "
+        "24-26 iterations, 27-30 s)"))
     stall_increments: int | None = Field(10, ge=2, description=(
         "a TMF trial stops, reporting where, once this many increments in a row converged under a tenth "
         "of its first increment (a crawling model would otherwise take hours); null: off"))

@@ -48,6 +48,8 @@ PAD_SIZE = {"coarse": 4.0, "standard": 2.0}  # in-plane pad element size, mm
 #: the standard model's stabilised first increment fails at 0.2 (33 iterations, ~8 min), the
 #: coarse one converges at 0.2 in 24-29 (and saves 15 % of a case's iterations against 0.05)
 INITIAL_INCREMENT = {"coarse": 0.2, "standard": 0.05}
+#: largest increment of a TMF trial (N of TMF) when the config leaves it null; see SolverConfig.max_increment
+MAX_INCREMENT = {"coarse": 550.0, "standard": None}
 
 
 def phantom_params(cfg: Config):
@@ -374,7 +376,8 @@ def run(cfg: Config, out: Path | None = None, resume: bool = False, overwrite: b
         result = find_tmf(fm, solver, cfg.loading.target_grf, cfg.loading.grf_tolerance, case.muscle_scale,
                           tmf0=tmf0 if tmf0 is not None else cfg.loading.initial_tmf, max_trials=cfg.loading.max_trials,
                           log=lambda m, name=case.name: log(f"  [{name}] {m}"), on_trial=record_trial, progress=progress,
-                          checkpoint=lambda u, tmf, f=state_file: np.savez(f, u=u, tmf=tmf))
+                          checkpoint=lambda u, tmf, f=state_file: np.savez(f, u=u, tmf=tmf),
+                          max_increment=cfg.solver.max_increment or MAX_INCREMENT[cfg.resolution])
         wall = time.perf_counter() - t0
         sol = solver.solution()
         sol.converged = sol.converged and result.converged

@@ -35,7 +35,7 @@ class TargetingResult:
 
 def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, muscle_scale=None,
              tmf0: float | None = None, max_trials: int = 8, log=None, on_trial=None, reach: float = 10.0,
-             progress=None, checkpoint=None) -> TargetingResult:
+             progress=None, checkpoint=None, max_increment: float | None = None) -> TargetingResult:
     """Drive ``solver`` (a NewtonSolver on ``fm.model``) through TMF trials until |GRF_z - target| <= rel_tol * target.
 
     ``tmf0``: the first guess (default half the thesis TMF); the first trial's step runs towards
@@ -43,7 +43,8 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
     stops where the GRF monitor lands it. ``log(message)`` reports each trial; ``on_trial(tmf,
     grf)`` is called after each converged trial (e.g. to save the state for a resume);
     ``progress(record, tmf, grf_z)`` after each converged increment (the solver's IncrementRecord)
-    and ``checkpoint(u, tmf)`` with its state (e.g. to resume from the last converged increment)."""
+    and ``checkpoint(u, tmf)`` with its state (e.g. to resume from the last converged increment).
+    ``max_increment``: the largest increment, N of TMF (None: the step's own maximum)."""
     from footfe.anatomy.atlas import THESIS_TMF
 
     tmf = float(tmf0 if tmf0 is not None else THESIS_TMF * 0.5)
@@ -67,6 +68,9 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
             first = inc.initial * guess if carried is None else carried / span
             # a short trial (the last few % of the GRF) that the carried increment spans is one increment
             top = max(inc.maximum, min(inc.period, first))
+            if max_increment is not None:
+                top = min(top, max_increment / span)
+                first = min(first, top)
             # and the smallest increment after cutbacks is in N of TMF what it was in a step to the guess
             step = replace(step, incrementation=replace(
                 inc, initial=float(np.clip(first, inc.initial * guess, min(top, guess * inc.period))), maximum=top,

@@ -39,6 +39,14 @@ from footfe.solver.linalg import LinearSolver, coo_sum
 TECHNIQUES = ("full newton", "quasi-newton")
 
 
+#: how the stabilisation springs are released once the held first increment has converged (x their
+#: stiffness, one solve per entry): all at once, and if that fails, from the held state again in
+#: decades. On four coarse push-off meshes with stabilize 1e-5 the one-step release converged
+#: every time (the whole first increment 18 iterations, 20-21 s, where 1e-4 and the decades took
+#: 24-26 and 27-30 s; 1e-5 with the decades: 29).
+RELEASE_SCHEDULES = ((0.0,), (0.1, 0.01, 0.0))
+
+
 @dataclass
 class SolverOptions:
     residual_tol: float = 5e-3  # ABAQUS R_n^alpha
@@ -98,7 +106,7 @@ class SolverOptions:
     # ligaments tighten (a skeleton in soft tissue with joints at their initial gap) gets a bounded
     # first step instead of a linearised lurch (measured on the foot with 6 mm ligaments: 37 mm
     # under 1 N, every cutback inverted tissue). Once the stabilised increment converges it is
-    # solved again at the same load with the springs at x0.1, x0.01 and none, so no accepted state
+    # solved again at the same load without the springs (RELEASE_SCHEDULES), so no accepted state
     # carries their force. Stiff parts (bone: K_ii ~ 1e4 N/mm) get a real spring; soft tissue
     # (~0.1 N/mm) next to none. None: off.
     stabilize: float | None = None
@@ -473,9 +481,9 @@ class NewtonSolver:
 
     def _stabilised_increment(self, part, u, f_ext, dofs_c, uc_target, q_hist, rec, flux, opt):
         """The first increment with SolverOptions.stabilize: solved held by springs to its start, then
-        again at the same load with the springs released in three decades (a homotopy: the
-        mechanism's state can lie far from where the springs held it) and then without them, each
-        solve from the last, so the accepted state is an equilibrium. Returns like _increment.
+        again at the same load without them, so the accepted state is an equilibrium: released at
+        once, or if that fails, from the held state again in decades (a homotopy: the mechanism's
+        state can lie far from where the springs held it; RELEASE_SCHEDULES). Returns like _increment.
         Always with the line search: released, the mechanism moves far from where the springs held
         it (on the push-off without it: 3 cutbacks of 33-42 iterations each, then a 0.3 % increment)."""
         system = self.system
@@ -491,21 +499,33 @@ class NewtonSolver:
             if not ok:
                 return u_new, ok, f_new
             f_s = float(np.abs(k_s * (u_new - u)).sum())
-            for factor in (0.1, 0.01, 0.0):
-                system.stabilization = (factor * k_s, u_new.copy()) if factor else None
-                rec2 = IncrementRecord(rec.step, rec.increment, rec.time, rec.dt, 0, False)
-                u_new, ok, f_new = _increment(system, self.lin, part, u_new, f_ext, dofs_c, uc_target, q_hist,
-                                              opt, rec2, flux)
-                rec.iterations += rec2.iterations
-                rec.residuals += rec2.residuals
-                rec.corrections += rec2.corrections
-                if not ok:
+            u_held, failed = u_new, []
+            for schedule in RELEASE_SCHEDULES:
+                u_new = u_held
+                for factor in schedule:
+                    system.stabilization = (factor * k_s, u_new.copy()) if factor else None
+                    rec2 = IncrementRecord(rec.step, rec.increment, rec.time, rec.dt, 0, False)
+                    u_new, ok, f_new = _increment(system, self.lin, part, u_new, f_ext, dofs_c, uc_target, q_hist,
+                                                  opt, rec2, flux)
+                    rec.iterations += rec2.iterations
+                    rec.residuals += rec2.residuals
+                    rec.corrections += rec2.corrections
+                    if not ok:
+                        break
+                if ok:
                     break
+                failed.append(f"{'at once' if len(schedule) == 1 else 'in ' + str(len(schedule)) + ' stages'}: "
+                              f"{rec2.reason}")
         finally:
             system.stabilization = None
         rec.converged = ok
-        note = f"stabilised first increment (spring forces {f_s:.3g} N in all), springs released"
-        rec.reason = (f"{note}; {rec2.reason}" if rec2.reason else note) if ok else f"{note}: {rec2.reason}"
+        held = f"stabilised first increment (spring forces {f_s:.3g} N in all)"
+        if ok:
+            note = (f"{held}, springs released" + (f" in {len(schedule)} stages" if len(schedule) > 1 else "")
+                    + (f" after the release {'; '.join(failed)}" if failed else ""))
+            rec.reason = f"{note}; {rec2.reason}" if rec2.reason else note
+        else:
+            rec.reason = f"{held}: the springs' release failed {'; '.join(failed)}"
         return u_new, ok, f_new
 
     def solution(self) -> Solution:
