@@ -96,9 +96,21 @@ def smooth_surfaces(mesh, iterations: int = 15, lam: float = 0.5, mu: float = -0
         node_region = np.full(n, -2, np.int64)
         node_region[tri.ravel()] = np.repeat(region, 3)
         proj = movable & (node_region != -2)
+        # each label's mask on its own bounding box (one pass over the volume for all of them, where
+        # a mask of the whole volume per label cost ~0.11 s each, 3.6 s for the phantom's 32);
+        # the margin covers project_to_level_set's own (4 sigma and two voxels), so nothing changes
+        boxes = ndimage.find_objects(labels)
+        margin = int(np.ceil(4 * sigma / float(np.min(spacing)))) + 3
         for r in np.unique(node_region[proj]):
             idx = np.flatnonzero(proj & (node_region == r))
-            x[idx] = project_to_level_set(labels > 0 if r == -1 else labels == r, spacing, origin, x[idx], sigma)
+            if r == -1 or r > len(boxes) or boxes[r - 1] is None:
+                mask, org = (labels > 0 if r == -1 else labels == r), origin
+            else:
+                box = tuple(slice(max(b.start - margin, 0), min(b.stop + margin, n_d))
+                            for b, n_d in zip(boxes[r - 1], labels.shape))
+                mask = labels[box] == r
+                org = np.asarray(origin, float) + np.asarray(spacing, float) * [b.start for b in box]
+            x[idx] = project_to_level_set(mask, spacing, org, x[idx], sigma)
             n_projected += len(idx)
         max_move = max(max_move, 1.5 * float(spacing.max()))
         # a tet with all four nodes on a free boundary (a terrace's filling, or a bump) has nothing
