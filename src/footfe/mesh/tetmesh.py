@@ -335,7 +335,7 @@ def _cgal_mesh(vol: np.ndarray, spacing, preset: MeshPreset, seed: int = 0):
         raise MeshError("pygalmesh is not installed: apt-get install libcgal-dev libeigen3-dev, then "
                         "pip install 'pygalmesh>=0.10.7' (builds from source, ~6 min)") from e
     sizes = {}
-    for lab in np.unique(vol):
+    for lab in np.flatnonzero(np.bincount(vol.ravel(), minlength=256)):  # the labels present (uint8: 1.1 s -> 0.1 with np.unique)
         lab = int(lab)
         if lab == 0:
             continue
