@@ -334,8 +334,13 @@ def _cgal_mesh(vol: np.ndarray, spacing, preset: MeshPreset, seed: int = 0):
     except ImportError as e:  # pragma: no cover - depends on the install
         raise MeshError("pygalmesh is not installed: apt-get install libcgal-dev libeigen3-dev, then "
                         "pip install 'pygalmesh>=0.10.7' (builds from source, ~6 min)") from e
+    # the labels present, by bincount in slabs (np.unique sorted the whole volume: 1.1 s; one
+    # bincount of it casts it to int64: 2.2 GB at coarse)
+    present = np.zeros(256, np.int64)
+    for i in range(0, vol.shape[0], 32):
+        present += np.bincount(vol[i:i + 32].ravel(), minlength=256)[:256]
     sizes = {}
-    for lab in np.flatnonzero(np.bincount(vol.ravel(), minlength=256)):  # the labels present (uint8: 1.1 s -> 0.1 with np.unique)
+    for lab in np.flatnonzero(present):
         lab = int(lab)
         if lab == 0:
             continue
