@@ -123,10 +123,12 @@ class SolverConfig(_Strict):
         "ABAQUS's *SOLUTION TECHNIQUE: 'full newton' factorises the tangent every iteration; "
         "'quasi-newton' (FEBio's BFGS) once per increment, then BFGS updates"))
     reform_kernel: int = Field(8, ge=1, description="quasi-newton: BFGS updates before the tangent is formed again")
-    line_search: bool | None = Field(None, description=(
+    line_search: bool | None = Field(True, description=(
         "energy line search on each Newton correction; null: ABAQUS's default (*CONTROLS: off for full "
-        "Newton, on for quasi-Newton). On the push-off it cut the toes' corrections to 0.2-0.45 and "
-        "doubled the iterations (a 600 N increment: 21 with it, 10 without)"))
+        "Newton, on for quasi-Newton). On: the coarse push-off's baseline took 96-104 iterations on four "
+        "meshes, none cut back; off: 97-100 on the same meshes, but one of them cut back (+550 N at 2.5 kN, "
+        "16 iterations) and took 125 (session 15). Before the toe flexors ran in their sheaths it had cut "
+        "the toes' corrections to 0.2-0.45 and doubled the iterations"))
     residual_tol: float = Field(5e-3, gt=0)
     displacement_tol: float = Field(1e-2, gt=0)
     force_norm_tol: float | None = Field(5e-3, gt=0, lt=0.1, description=(
