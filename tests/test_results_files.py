@@ -8,6 +8,7 @@ from types import SimpleNamespace
 
 import meshio
 import numpy as np
+import pytest
 import scipy
 
 from footfe.materials import material_from_dict
@@ -107,3 +108,26 @@ def test_sha256_and_provenance(tmp_path):
     assert p["packages"]["numpy"] == np.__version__ and p["packages"]["scipy"] == scipy.__version__
     assert p["python"] == sys.version.split()[0] and p["solver"]["baseline"]["cutbacks"] == 1
     json.dumps(p)  # JSON-ready
+
+
+def test_bone_overlap_finds_either_bone_inside_the_other_to_its_depth():
+    """Two boxes, B's end pushed 0.5 mm into A's face (B narrower, so A's face is the nearest A
+    boundary to every B node inside A): B's end nodes are inside A at 0.5 mm, and A's face nodes
+    over B's section inside B at 0.5 mm (the master-into-slave overlap that node-to-surface
+    contact does not see); apart, nothing overlaps."""
+    from footfe.results.contact import bone_overlap
+    from footfe.verification.box import box_tets
+
+    na, ta = box_tets((10.0, 10.0, 10.0), (4, 4, 4))
+    nb, tb = box_tets((10.0, 6.0, 6.0), (4, 3, 3), origin=(9.5, 2.0, 2.0))
+    x = np.vstack([na, nb])
+    tets = {"a": ta, "b": tb + len(na)}
+    r = bone_overlap(x, tets, [("AB", "a", "b")])["AB"]
+    assert r["max_overlap_mm"] == pytest.approx(0.5, abs=1e-9)
+    # inside A: B's 4 x 4 end nodes (y, z in 2..8 every 2 mm); inside B: A's face nodes at y, z = 5
+    # (A's grid is every 2.5 mm: 2.5, 5, 7.5 fall within B's 2..8 section)
+    assert r["nodes_inside"] == 16 + 9
+    apart = x.copy()
+    apart[len(na):, 0] += 1.0
+    assert bone_overlap(apart, tets, [("AB", "a", "b")])["AB"] == {"max_overlap_mm": 0.0, "nodes_inside": 0,
+                                                                  "deepest_bone": None}

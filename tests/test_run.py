@@ -53,6 +53,11 @@ def test_run_writes_a_consistent_results_folder(run_dir):
     prov = total["provenance"]
     assert len(prov["config_sha256"]) == 64 and prov["footfe_version"]
     # the simulated platform grid carries the foot-pad contact force
+    # every articulation's bone overlap is reported, and on this nearly unloaded foot (2 N) none overlaps
+    from footfe.geometry.labels import ARTICULATIONS
+
+    assert set(s["bone_overlap"]) == {a.name.upper() for a in ARTICULATIONS}
+    assert max(v["max_overlap_mm"] for v in s["bone_overlap"].values()) <= 0.1, s["bone_overlap"]
     pad = next(p for p in s["contact_pairs"] if p["pair"] == "FOOT_PAD")
     grid = np.loadtxt(run_dir / "baseline" / "sensor_grid.csv", delimiter=",", comments="#")
     assert grid.sum() * 25.0 / 1e3 == pytest.approx(pad["normal_force_N"], rel=0.01)
@@ -193,7 +198,12 @@ def test_pushoff_loads_the_forefoot_with_physiological_pressures(pushoff_dir):
                    "the bone stop (talocrural 1.29 mm at 134 MPa on the coarse phantom)")
 def test_pushoff_bones_do_not_interpenetrate(pushoff_dir):
     """No articular contact closes more than 0.2 mm past bone-on-bone (COPEN < 0: the cartilage
-    layer squeezed out and the bones overlapping), a fifth of the phantom's 1.1 mm joint space."""
+    layer squeezed out and the bones overlapping), a fifth of the phantom's 1.1 mm joint space; and
+    no bone's surface lies more than 0.2 mm inside its partner's (either way round: the contact's
+    COPEN sees only its slave's nodes)."""
     for name in ("baseline", "toe_flexors_off"):
-        worst = {p["pair"]: p["max_penetration_mm"] for p in _case(pushoff_dir, name)["contact_pairs"] if p["pair"] != "FOOT_PAD"}
+        s = _case(pushoff_dir, name)
+        worst = {p["pair"]: p["max_penetration_mm"] for p in s["contact_pairs"] if p["pair"] != "FOOT_PAD"}
         assert max(worst.values()) <= 0.2, worst
+        overlap = {k: v["max_overlap_mm"] for k, v in s["bone_overlap"].items()}
+        assert max(overlap.values()) <= 0.2, overlap

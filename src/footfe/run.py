@@ -182,6 +182,17 @@ def _moment_split(fm, u, tmf, muscle_scale) -> dict:
             "grf_per_tmf_bound": sp["grf_per_tmf_bound"]}
 
 
+def _bone_overlap(model, u) -> dict:
+    """Per articulation, how far its two bones overlap (either one's surface nodes inside the
+    other; footfe.results.contact.bone_overlap), mm."""
+    from footfe.results.contact import bone_overlap
+
+    blk = next(b for b in model.solid_blocks if b.name == "BONE")
+    bone_tets = {name: blk.elements[model.element_sets[name][0][1]] for name in L.BONES if name in model.element_sets}
+    pairs = [(a.name.upper(), a.master, a.slave) for a in L.ARTICULATIONS]
+    return bone_overlap(model.nodes + u, bone_tets, pairs)
+
+
 def case_summary(fm, solver, result, case, cfg: Config, wall: float) -> dict:
     """The numbers a user reads first, for one solved case."""
     from footfe.anatomy.landmarks import shaft_angle
@@ -263,6 +274,7 @@ def case_summary(fm, solver, result, case, cfg: Config, wall: float) -> dict:
         "trusses": trusses,
         "tendons": fm.tendon_table(u),
         "contact_pairs": contact_totals(model),
+        "bone_overlap": _bone_overlap(model, u),
         "support_reactions_N": support,
         "ankle_moment_split_Nm": _moment_split(fm, solver.u, result.tmf, case.muscle_scale),
         "joint_motion": joint_motion(model.nodes, u, fm.landmarks.bone_nodes, frame),
@@ -553,6 +565,11 @@ def format_case_table(s: dict) -> str:
     if st:
         lines.append("  soft tissue under MTH1-5, max shear log strain p95 / peak: " + ", ".join(
             f"{v['max_shear_p95']:.3f}/{v['max_shear_peak']:.3f}" for v in st.values()))
+    ov = s.get("bone_overlap") or {}
+    worst = sorted(((v["max_overlap_mm"], k) for k, v in ov.items() if v["max_overlap_mm"] > 0), reverse=True)[:4]
+    if worst:
+        lines.append("  bones overlapping at their joints (mm, either bone into the other): "
+                     + ", ".join(f"{k.lower()} {d:.2f}" for d, k in worst))
     jm = s.get("joint_motion") or {}
     if jm:
         lines.append("  MTP1-5 relative dorsiflexion (deg): " + ", ".join(

@@ -106,3 +106,77 @@ def write_contact_results(model: Model, out_dir: str | Path, prefix: str = "") -
     if vtu.exists():
         add_to_vtu(model, vtu)
     return path
+
+
+def closed_boundary(tets: np.ndarray) -> np.ndarray:
+    """The faces (k, 3) of a tet set that belong to one tet only: its closed boundary, oriented
+    outward for positively oriented tets."""
+    from footfe.mesh.surfaces import face_table
+
+    if len(tets) == 0:
+        return np.zeros((0, 3), np.int64)
+    tri, _, nb = face_table(tets, np.zeros(len(tets), np.int32))
+    return tri[nb < 0]
+
+
+def winding_number(points: np.ndarray, x: np.ndarray, tri: np.ndarray, chunk: int = 256) -> np.ndarray:
+    """Generalised winding number of the closed, outward-oriented triangle surface ``tri`` (nodes
+    at ``x``) at each of ``points``: 1 inside, 0 outside (Jacobson et al. 2013; each triangle's
+    solid angle by Van Oosterom and Strackee's formula, summed over 4 pi).
+
+    >>> import numpy as np
+    >>> from footfe.verification.box import box_tets
+    >>> nodes, tets = box_tets((2.0, 2.0, 2.0), (1, 1, 1))
+    >>> np.round(winding_number(np.array([[1.0, 1.0, 1.0], [3.0, 1.0, 1.0]]), nodes, closed_boundary(tets)), 6)
+    array([1., 0.])
+    """
+    out = np.empty(len(points))
+    A, B, C = x[tri[:, 0]], x[tri[:, 1]], x[tri[:, 2]]
+    for i in range(0, len(points), chunk):
+        p = points[i:i + chunk, None, :]
+        a, b, c = A[None] - p, B[None] - p, C[None] - p
+        la, lb, lc = (np.linalg.norm(v, axis=2) for v in (a, b, c))
+        det = np.einsum("pij,pij->pi", a, np.cross(b, c))
+        den = (la * lb * lc + np.einsum("pij,pij->pi", a, b) * lc + np.einsum("pij,pij->pi", b, c) * la
+               + np.einsum("pij,pij->pi", c, a) * lb)
+        out[i:i + chunk] = np.arctan2(det, den).sum(axis=1) / (2.0 * np.pi)
+    return out
+
+
+def bone_overlap(x: np.ndarray, bone_tets: dict[str, np.ndarray], pairs, search: float = 3.0) -> dict[str, dict]:
+    """How far the two bones of each articulation overlap at node positions ``x`` (mm): the surface
+    nodes of either bone lying inside the other (winding number of its closed boundary > 1/2) and
+    the deepest one's distance to that boundary. Both bones are tested: node-to-surface contact
+    only keeps the slave's nodes out of the master, so a convex master rim can sink into the slave
+    unseen by COPEN.
+
+    ``bone_tets``: bone name -> its tets (m, 4); ``pairs``: (pair name, master bone, slave bone).
+    Returns per pair ``max_overlap_mm``, ``nodes_inside`` and ``deepest_bone`` (whose node it is)."""
+    from scipy.spatial import cKDTree
+
+    from footfe.contact.search import project_points
+
+    surf = {name: closed_boundary(t) for name, t in bone_tets.items()}
+    out = {}
+    for pair, a, b in pairs:
+        worst, inside_n, deepest = 0.0, 0, None
+        for mine, other in ((a, b), (b, a)):
+            ts, to = surf.get(mine), surf.get(other)
+            if ts is None or to is None or len(ts) == 0 or len(to) == 0:
+                continue
+            mine_nodes, other_nodes = np.unique(ts), np.unique(to)
+            near = cKDTree(x[other_nodes]).query(x[mine_nodes], distance_upper_bound=search)[0]
+            cand = mine_nodes[np.isfinite(near)]
+            if len(cand) == 0:
+                continue
+            inside = cand[winding_number(x[cand], x, to) > 0.5]
+            if len(inside) == 0:
+                continue
+            pr = project_points(x[inside], x, to, k=8)
+            q = np.einsum("nj,nji->ni", pr.bary, x[to[np.maximum(pr.tri, 0)]])
+            depth = np.where(pr.tri >= 0, np.linalg.norm(x[inside] - q, axis=1), 0.0)
+            inside_n += len(inside)
+            if depth.max() > worst:
+                worst, deepest = float(depth.max()), mine
+        out[pair] = {"max_overlap_mm": worst, "nodes_inside": inside_n, "deepest_bone": deepest}
+    return out
