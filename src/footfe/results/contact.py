@@ -119,7 +119,7 @@ def closed_boundary(tets: np.ndarray) -> np.ndarray:
     return tri[nb < 0]
 
 
-def winding_number(points: np.ndarray, x: np.ndarray, tri: np.ndarray, chunk: int = 256) -> np.ndarray:
+def winding_number(points: np.ndarray, x: np.ndarray, tri: np.ndarray, chunk: int | None = None) -> np.ndarray:
     """Generalised winding number of the closed, outward-oriented triangle surface ``tri`` (nodes
     at ``x``) at each of ``points``: 1 inside, 0 outside (Jacobson et al. 2013; each triangle's
     solid angle by Van Oosterom and Strackee's formula, summed over 4 pi).
@@ -132,6 +132,8 @@ def winding_number(points: np.ndarray, x: np.ndarray, tri: np.ndarray, chunk: in
     """
     out = np.empty(len(points))
     A, B, C = x[tri[:, 0]], x[tri[:, 1]], x[tri[:, 2]]
+    # points per pass such that each (points x triangles x 3) temporary stays near 50 MB
+    chunk = chunk or max(1, int(2e6 // max(len(tri), 1)))
     for i in range(0, len(points), chunk):
         p = points[i:i + chunk, None, :]
         a, b, c = A[None] - p, B[None] - p, C[None] - p
