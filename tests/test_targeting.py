@@ -166,3 +166,20 @@ def test_max_increment_caps_every_increment_in_n_of_tmf_and_still_lands_the_targ
     free, toy2 = [], _Toy(initial_increment=0.05)
     find_tmf(toy2, NewtonSolver(toy2.model, SolverOptions(), on_increment=free.append), target=1.0, rel_tol=0.01, tmf0=0.5)
     assert max(x.dt * 10 * 0.5 for x in free if x.converged) > 0.15  # the premise: uncapped they grow past it
+
+
+def test_a_resumed_search_loads_from_the_saved_state_on_its_first_increment():
+    """`footfe run --resume` restarts the search from a saved state with the state's own TMF as
+    the guess: its first increment must raise the load (not re-solve the saved state in a step
+    of no load) and the trial land the target."""
+    toy = _Toy(initial_increment=0.05)
+    solver = NewtonSolver(toy.model, SolverOptions())
+    part = find_tmf(toy, solver, target=1.0, rel_tol=0.01, tmf0=0.1, max_trials=1, reach=4.0)
+    (t1, g1), = part.history
+    assert np.isclose(t1, 0.4) and g1 < 0.5  # the premise: the first search stopped short of the target
+    resumed = NewtonSolver(toy.model, SolverOptions(), u0=solver.u.copy())
+    resumed.f_prev = toy.loads(t1).vector(toy.model.n_dof)
+    loads = []
+    r = find_tmf(toy, resumed, target=1.0, rel_tol=0.01, tmf0=t1, progress=lambda rec, tmf, g: loads.append(tmf))
+    assert r.converged and abs(r.grf[2] - 1.0) <= 0.01 and len(r.history) == 1  # one trial
+    assert loads[0] > t1 * 1.01  # measured: 0.476 N after 0.4 (before: 0.4, a first trial of no load)

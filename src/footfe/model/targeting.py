@@ -51,8 +51,18 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
     unit = fm.loads(1.0, muscle_scale).vector(fm.model.n_dof)
     # the solver's state: unloaded, or a resumed or earlier search's (loads are linear in TMF)
     now = float(solver.f_prev @ unit / (unit @ unit))
+    if now > 0 and solver.last_step is None:
+        # a solver started from a saved state (resume) has run no step: its reactions are taken at
+        # the supports of the steps this search will run
+        solver.last_step = fm.step("resumed state", now, muscle_scale)
     grf = fm.grf(solver.reactions()) if now > 0 else np.zeros(3)
     hist: list[tuple[float, float]] = [(now, float(grf[2]))]
+    if now > 0 and 0 < hist[0][1] < target * (1 - rel_tol) and abs(tmf - now) <= 1e-9 * now:
+        # a resumed state short of the target with a guess no higher than its own load (footfe run
+        # --resume passes the state's TMF): the first trial would be a step of no load, every
+        # increment solving the same state again (measured at standard: 8 increments, 35
+        # iterations, ~7 min). Guess from the GRF / TMF ratio there instead.
+        tmf = now * target / hist[0][1]
     points = list(hist)  # (TMF, GRF_z) at every converged increment
     carried = None  # size (N of TMF) of the increments the last trial ended on
     for k in range(1, max_trials + 1):
