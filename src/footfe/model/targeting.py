@@ -58,8 +58,8 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
     grf = fm.grf(solver.reactions()) if now > 0 else np.zeros(3)
     hist: list[tuple[float, float]] = [(now, float(grf[2]))]
     if now > 0 and 0 < hist[0][1] < target * (1 - rel_tol) and abs(tmf - now) <= 1e-9 * now:
-        # a resumed state short of the target with a guess no higher than its own load (footfe run
-        # --resume passes the state's TMF): the first trial would be a step of no load, every
+        # a resumed state short of the target whose guess is its own load (footfe run --resume
+        # passes the state's TMF): the first trial would be a step of no load, every
         # increment solving the same state again (measured at standard: 8 increments, 35
         # iterations, ~7 min). Guess from the GRF / TMF ratio there instead.
         tmf = now * target / hist[0][1]
