@@ -451,3 +451,83 @@ def test_small_sliding_points_overhanging_the_master_carry_nothing(renew):
     # the overlap (0.5 x 1 mm) plus the outer half of the column on the master's edge (x = 1 mm)
     p = law.modulus / 1.0 * 0.5
     assert fz.sum() == pytest.approx(p * (0.5 + 0.125 / 2) * 1.0, rel=1e-9)
+
+
+def test_two_pass_contact_keeps_a_master_node_out_of_the_slave():
+    """A fine master with one node raised 0.2 mm past bone-on-bone into a coarse slave facet:
+    node-to-surface (the slave's four corner nodes, still at their 0.5 mm layer) feels nothing;
+    the balanced two-pass pair pushes that node back with the foundation-plus-stop pressure on
+    half its tributary area (closed form), in equilibrium, with a tangent equal to the central
+    difference of its forces."""
+    import dataclasses
+
+    from footfe.contact.nts import NodeToSurface, TwoPass
+    from footfe.contact.verification import joint_model
+
+    law = ElasticFoundation(1.01, stop_stiffness=100.0)
+    m = joint_model(gap0=0.5, gap1=0.5, law=law, cells_lo=(4, 4, 2), cells_up=(1, 1, 1))
+    node = int(np.argmin(np.linalg.norm(m.nodes - [0.5, 0.5, 1.0], axis=1)))
+    u = np.zeros((m.n_nodes, 3))
+    u[node, 2] = 0.7
+    u = u.ravel()
+    one = NodeToSurface(m, m.contact_pairs[0])
+    assert np.abs(one.evaluate(u, False)[0]).max() == 0.0
+    two = TwoPass(m, dataclasses.replace(m.contact_pairs[0], two_pass=True))
+    two.begin_increment(u)
+    f, K, _ = two.evaluate(u, True)
+    p = 1.01 / 0.5 * (0.5 + 0.2) + 100.0 * 0.2          # layer t_c = 0.5 mm, 0.2 mm past it
+    # f is internal force (R = f_ext - f): +z on the raised node is the contact pushing it down
+    assert f[3 * node + 2] == pytest.approx(p * 0.25 * 0.25 * 0.5, rel=1e-9)  # interior node: 1/16 mm^2, half of it
+    assert abs(f.reshape(-1, 3).sum(axis=0)).max() < 1e-12 and np.abs(f).max() > 0
+    two.accept_increment(u)
+    assert len(two.state.nodes) == len(one.slave) + len(np.unique(m.surfaces["LO_TOP"].triangles))
+    # the tangent, off the layer's kink (every node starts on it): the upper block 0.1 mm into the
+    # layer, everything perturbed
+    rng = np.random.default_rng(0)
+    w = u.reshape(-1, 3).copy()
+    w[m.nodes[:, 2] > 1.2, 2] -= 0.1
+    w = (w + rng.normal(scale=2e-3, size=w.shape)).ravel()
+    two.begin_increment(w)
+    f, K, _ = two.evaluate(w, True)
+    v = rng.normal(size=w.size)
+    e = 1e-7
+    fd = (two.evaluate(w + e * v, False)[0] - two.evaluate(w - e * v, False)[0]) / (2 * e)
+    assert np.linalg.norm(K @ v - fd) <= 1e-5 * np.linalg.norm(fd)
+
+
+def test_two_pass_joint_carries_the_load_once():
+    """Balanced weighting: pressed by 0.3 N across a flat layer, the two passes together carry the
+    load exactly once (each surface's nodes half), at the layer law's pressure."""
+    import dataclasses
+
+    from footfe.contact.verification import joint_model, solve_with_state
+
+    m = joint_model(gap0=0.5, gap1=0.5, force=0.3, law=ElasticFoundation(1.01))
+    m = Model(m.nodes, m.solid_blocks, steps=m.steps, surfaces=m.surfaces,
+              contact_pairs=[dataclasses.replace(m.contact_pairs[0], two_pass=True)])
+    sol, (st,) = solve_with_state(m, SolverOptions(residual_tol=1e-6, displacement_tol=1e-6))
+    assert sol.converged
+    assert st.total_normal == pytest.approx(0.3, rel=1e-6)
+    up = np.isin(st.nodes, np.unique(m.surfaces["UP_BOTTOM"].triangles))
+    assert (st.area[up] @ st.cpress[up]) == pytest.approx(0.15, rel=0.05) and (st.area[~up] @ st.cpress[~up]) == pytest.approx(0.15, rel=0.05)
+    # rigid blocks on a uniform layer: p = E_c / t_c x closure = 0.3 N / 1 mm^2 everywhere
+    assert np.allclose(st.cpress[st.cpress > 0], 0.3, rtol=0.02)
+
+
+def test_joint_points_starting_behind_their_master_are_left_out():
+    """A joint slave point that starts behind its master facet's plane is a projection artefact
+    (bones do not start inside bones): the pair says so and never presses it; a hard (non-joint)
+    pair still resolves its overclosure."""
+    from footfe.contact.nts import NodeToSurface
+    from footfe.contact.verification import joint_model
+
+    m = joint_model(gap0=-0.2, gap1=1.0, law=ElasticFoundation(1.01, stop_stiffness=100.0))
+    c = NodeToSurface(m, m.contact_pairs[0])
+    assert any("lie behind their master facet's plane initially" in s and "left out" in s for s in c.messages), c.messages
+    assert c.behind.any() and c.off[c.behind].all()
+    u = np.zeros(m.n_dof)
+    c.begin_increment(u)
+    f = c.evaluate(u, False)[0].reshape(-1, 3)
+    assert np.abs(f[c.slave[c.behind]]).max() == 0.0  # (nodes 0-0.05 mm apart press: t_min)
+    hard = NodeToSurface(m, ContactPair("joint", "UP_BOTTOM", "LO_TOP", Interaction("H", Hard(stiffness=50.0))))
+    assert not hard.behind.any() and np.abs(hard.evaluate(u, False)[0]).max() > 0

@@ -183,3 +183,18 @@ def test_a_resumed_search_loads_from_the_saved_state_on_its_first_increment():
     r = find_tmf(toy, resumed, target=1.0, rel_tol=0.01, tmf0=t1, progress=lambda rec, tmf, g: loads.append(tmf))
     assert r.converged and abs(r.grf[2] - 1.0) <= 0.01 and len(r.history) == 1  # one trial
     assert loads[0] > t1 * 1.01  # measured: 0.476 N after 0.4 (before: 0.4, a first trial of no load)
+
+
+def test_a_resumed_search_from_a_state_with_no_grf_yet_still_loads():
+    """A run stopped in its first increments saves a state whose GRF is still 0 (the foot not yet
+    on the ground): resumed with that state's TMF as its guess, the search has no GRF / TMF ratio
+    to guess from. It must not run a trial of no span (an initial increment of 1e-17 was refused
+    with an incrementation error) but load on from the state and land the target."""
+    toy = _Toy(initial_increment=0.05)
+    t0 = 0.05
+    resumed = NewtonSolver(toy.model, SolverOptions(), u0=np.zeros(toy.model.n_dof))
+    resumed.f_prev = toy.loads(t0).vector(toy.model.n_dof)  # the load is there, the reactions are 0
+    loads = []
+    r = find_tmf(toy, resumed, target=1.0, rel_tol=0.01, tmf0=t0, progress=lambda rec, tmf, g: loads.append(tmf))
+    assert r.converged and abs(r.grf[2] - 1.0) <= 0.01, r.message
+    assert loads[0] > t0 * 1.01

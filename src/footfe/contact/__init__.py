@@ -2,7 +2,8 @@
 
 ``Model.contact_pairs`` holds :class:`ContactPair` definitions; ``footfe.solver.newton.solve``
 calls :func:`contributions_for` to turn them into Newton contributions (one
-:class:`~footfe.contact.nts.NodeToSurface` per pair). After a solve, :func:`last_contributions`
+:class:`~footfe.contact.nts.NodeToSurface` per pair, or a :class:`~footfe.contact.nts.TwoPass` of
+two for a ``two_pass`` pair). After a solve, :func:`last_contributions`
 returns the contributions the last solve of a model used, whose ``state`` holds the converged
 contact fields (CPRESS, CSHEAR1/2, COPEN, CSTATUS) per slave node; see footfe.results.contact.
 """
@@ -24,7 +25,7 @@ _LAST: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 def contributions_for(model) -> list:
     """One NodeToSurface contribution per ``model.contact_pairs`` entry (validated here)."""
-    from footfe.contact.nts import NodeToSurface
+    from footfe.contact.nts import NodeToSurface, TwoPass
 
     names = [getattr(p, "name", None) for p in model.contact_pairs]
     if len(set(names)) != len(names):
@@ -33,7 +34,7 @@ def contributions_for(model) -> list:
     for p in model.contact_pairs:
         if not isinstance(p, ContactPair):
             raise ModelError(f"Model.contact_pairs must hold footfe.contact.ContactPair objects, got {type(p).__name__}")
-        out.append(NodeToSurface(model, p))
+        out.append(TwoPass(model, p) if p.two_pass else NodeToSurface(model, p))
     _LAST[model] = out
     return out
 

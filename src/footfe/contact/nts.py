@@ -335,7 +335,7 @@ class NodeToSurface:
     non-matching meshes (the contact patch test), node-to-surface does not. Nodal outputs are
     the area-weighted averages sum_q w_q N^s_qa v_q / sum_q w_q N^s_qa."""
 
-    def __init__(self, model: Model, pair: ContactPair):
+    def __init__(self, model: Model, pair: ContactPair, weight: float = 1.0):
         self.model, self.pair = model, pair
         self.n_dof = model.n_dof
         self.law = pair.interaction.normal
@@ -370,6 +370,7 @@ class NodeToSurface:
                 self.slave, inv = np.unique(tri.ravel(), return_inverse=True)
                 pt_nodes, pt_N = self.slave[:, None], np.ones((len(self.slave), 1))
                 pt_w = np.bincount(inv, weights=np.repeat(a / 3.0, 3), minlength=len(self.slave))
+        pt_w = pt_w * float(weight)  # a pass of two-pass contact carries half (TwoPass)
         self.pt_nodes, self.pt_N, self.pt_w = pt_nodes, pt_N, pt_w
         nq = len(pt_w)
         # nodal averaging operator M (n_slave, nq): entries w_q N_qa
@@ -428,6 +429,18 @@ class NodeToSurface:
                 self.off = overhangs(*self.small, self._boundary)
         found = proj0.found
         pen = found & (gap0 < -1e-9 * self.L)
+        # a joint's bones start apart (footfe.results.contact.bone_overlap is 0 on the unloaded
+        # foot), so a joint's slave point behind its master facet's plane is a projection artefact
+        # at the surfaces' rims, measured against an edge facet's extended plane (the coarse
+        # phantom: 0-3 such points per joint and pass, up to 2.5 mm "deep"). Pressed, it would
+        # push the joint apart through the bone stop at no load (with a 1000 MPa/mm stop the
+        # first increment inverted bone elements). It is left out of the contact for good.
+        self.behind = pen if self.law.uses_thickness() else np.zeros(nq, bool)
+        if self.behind.any():
+            self.messages.append(f"contact pair {pair.name!r}: {int(pen.sum())} slave point(s) of {pair.slave} lie behind their master "
+                                 f"facet's plane initially (up to {-gap0[pen].min():.3g} mm; bones cannot start inside bones): left out")
+            self.off |= self.behind
+            pen = np.zeros(nq, bool)
         if pair.adjust is not None and not self.law.uses_thickness():
             adj = found & (gap0 < pair.adjust)
             self.h_offset[adj] = gap0[adj]
@@ -651,7 +664,7 @@ class NodeToSurface:
             # decided once per increment, as the facet: a point that slid off during the increment
             # keeps pressing until the next renewal, so Newton never sees it switch
             if self.plane is None:
-                self.off = overhangs(*self.small, self._boundary)
+                self.off = overhangs(*self.small, self._boundary) | self.behind
         self.lam = self.lam_conv.copy()
         self._n_aug = 0
         self._status_check = self.status_conv.copy()
@@ -779,3 +792,59 @@ class NodeToSurface:
         return [sb | mb] if mb else [sb | {GROUND}]
 
 
+
+
+class TwoPass:
+    """Balanced two-pass contact of a ContactPair with ``two_pass``: the pair as given and its
+    mirror (slave and master swapped), each a NodeToSurface whose contact points carry half their
+    tributary area. Where both surfaces touch, the two halves add up to one pass's force; at a
+    convex rim of either surface, its own pass keeps it out of the other (half the stiffness).
+    Reported as one pair: the state holds both surfaces' nodes, with the pressure each pass's
+    law gives and the halved areas, so forces and totals add up.
+
+    Measured on the coarse push-off (session 16): one-pass, master nodes sat up to 0.54 mm inside
+    the slave bone at joints where the slave's COPEN read 0.00-0.12 mm (footfe.results.contact.bone_overlap).
+    """
+
+    def __init__(self, model: Model, pair: ContactPair):
+        from dataclasses import replace
+
+        self.model, self.pair = model, pair
+        mirror = replace(pair, name=pair.name, slave=pair.master, master=pair.slave, two_pass=False)
+        self.passes = (NodeToSurface(model, replace(pair, two_pass=False), weight=0.5), NodeToSurface(model, mirror, weight=0.5))
+        self.slave = np.concatenate([c.slave for c in self.passes])
+        self.messages = [m for c in self.passes for m in c.messages]
+        self.state = None
+
+    def evaluate(self, u, tangent=True):
+        (f1, K1, s1), (f2, K2, s2) = (c.evaluate(u, tangent) for c in self.passes)
+        return f1 + f2, (coo_sum([K1, K2]) if tangent else None), s1 and s2
+
+    def begin_increment(self, u_conv):
+        for c in self.passes:
+            c.begin_increment(u_conv)
+
+    def accept_increment(self, u):
+        for c in self.passes:
+            c.accept_increment(u)
+        a, b = (c.state for c in self.passes)
+        self.state = ContactState(self.pair.name, *(np.concatenate([getattr(a, k), getattr(b, k)])
+                                                    for k in ("nodes", "area", "cpress", "cshear1", "cshear2", "copen",
+                                                              "cstatus", "normal", "tau")))
+
+    def status_changes(self, closure_only: bool = False) -> int:
+        return sum(c.status_changes(closure_only) for c in self.passes)
+
+    def end_iteration(self):
+        for c in self.passes:
+            c.end_iteration()
+
+    def check_iteration(self):
+        for c in self.passes:
+            r = c.check_iteration()
+            if r is not None:
+                return r
+        return None
+
+    def coupled_bodies(self, model: Model) -> list[set[int]]:
+        return [g for c in self.passes for g in c.coupled_bodies(model)]

@@ -75,7 +75,12 @@ class ContactPair:
     keeps its first facet's normal, which no longer points at the centre of curvature: a joint
     turned by theta then resists with a moment ~ F r sin(theta) that a frictionless congruent
     joint cannot carry. Renewing only between increments keeps each Newton solve smooth (no
-    facet-edge switching in the iterations)."""
+    facet-edge switching in the iterations).
+    ``two_pass``: balanced two-pass contact (ABAQUS's balanced master-slave weighting): the pair is
+    enforced both ways round, each surface's contact points carrying half their weight, so a
+    convex master rim cannot sink into the slave between its nodes unseen (node-to-surface keeps
+    only the slave's nodes out of the master). Both passes' nodal fields report as the pair's.
+    Needs a deformable element-face master."""
 
     name: str
     slave: str
@@ -88,6 +93,7 @@ class ContactPair:
     search_candidates: int = 8
     integration_points: int = 7
     integration_subdivisions: int = 1
+    two_pass: bool = False
 
     def __post_init__(self):
         if not isinstance(self.interaction, Interaction):
@@ -96,5 +102,7 @@ class ContactPair:
             raise ModelError(f"contact pair {self.name!r}: formulation must be 'NODE TO SURFACE' or 'SURFACE TO SURFACE', got {self.formulation!r}")
         if self.adjust is not None and not self.adjust >= 0:
             raise ModelError(f"contact pair {self.name!r}: ADJUST must be >= 0 mm, got {self.adjust}")
+        if self.two_pass and isinstance(self.master, RigidPlane):
+            raise ModelError(f"contact pair {self.name!r}: two-pass contact needs a deformable master surface, not a rigid plane")
         if isinstance(self.master, str) and self.master.upper() == str(self.slave).upper():
             raise ModelError(f"contact pair {self.name!r}: slave and master are the same surface {self.slave!r}; self-contact is not supported")

@@ -579,7 +579,8 @@ def build_foot_model(foot, pad, cfg: Config) -> FootModel:
             # renewed each increment: the talus turns 4-8 deg in the mortise by TMF 0.9-1.5 kN; held
             # on its first facets the talocrural contact would resist that with F r sin(theta), an
             # estimated 1.6 N m at 1174 N, r 20 mm and 4 deg (see ContactPair.renew_each_increment)
-            pairs.append(ContactPair(a.name.upper(), ss, ms, joint, small_sliding=True, renew_each_increment=True))
+            pairs.append(ContactPair(a.name.upper(), ss, ms, joint, small_sliding=True, renew_each_increment=True,
+                                     two_pass=cfg.materials.joint_two_pass))
     ground = np.zeros(0, np.int64)
     if pad is not None:
         for k, v in pad.surfaces.items():

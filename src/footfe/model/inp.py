@@ -797,4 +797,8 @@ def contact_lines(model: Model, dialect: str = "abaqus") -> list[str]:
         if pair.small_sliding and pair.renew_each_increment:  # no keyword for it: said, not lost silently
             out.append(f"** footfe: pair {pair.name} renews its small-sliding facets at each increment (ABAQUS and CalculiX hold them from the start)")
         out += ["*CONTACT PAIR, " + ", ".join(opts), f"{pair.slave}, {pair.master}"]
+        if pair.two_pass:  # the mirror as a second data line; said, since each pass runs in full there
+            out.insert(len(out) - 2, f"** footfe: pair {pair.name} is balanced two-pass (each pass on half the contact area); "
+                                     "written as both pairs, each in full")
+            out.append(f"{pair.master}, {pair.slave}")
     return out

@@ -57,12 +57,15 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
         solver.last_step = fm.step("resumed state", now, muscle_scale)
     grf = fm.grf(solver.reactions()) if now > 0 else np.zeros(3)
     hist: list[tuple[float, float]] = [(now, float(grf[2]))]
-    if now > 0 and 0 < hist[0][1] < target * (1 - rel_tol) and abs(tmf - now) <= 1e-9 * now:
+    if now > 0 and hist[0][1] < target * (1 - rel_tol) and abs(tmf - now) <= 1e-9 * now:
         # a resumed state short of the target whose guess is its own load (footfe run --resume
         # passes the state's TMF): the first trial would be a step of no load, every
         # increment solving the same state again (measured at standard: 8 increments, 35
-        # iterations, ~7 min). Guess from the GRF / TMF ratio there instead.
-        tmf = now * target / hist[0][1]
+        # iterations, ~7 min). Guess from the GRF / TMF ratio there instead; a state barely on
+        # the ground (GRF under 1 % of the target, 0 for a run stopped in its first increments)
+        # has no ratio to trust, and with the ratio of a GRF of 0 the trial had no span at all
+        # (an initial increment of 1e-17 refused).
+        tmf = now * target / hist[0][1] if hist[0][1] > 0.01 * target else max(THESIS_TMF * 0.5, 2.0 * now)
     points = list(hist)  # (TMF, GRF_z) at every converged increment
     carried = None  # size (N of TMF) of the increments the last trial ended on
     for k in range(1, max_trials + 1):
