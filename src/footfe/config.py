@@ -57,9 +57,10 @@ class MaterialsConfig(_Strict):
         "layer's confined modulus E_c (1 - nu) / ((1 + nu) (1 - 2 nu)), 2.16 MPa, as the elastic-foundation "
         "model of articular contact does (Blankevoort et al. 1991, Bei & Fregly 2004); null: E_c itself"))
     bone_contact_stiffness: float | None = Field(100.0, gt=0, description="extra slope once a joint's cartilage layer is squeezed through (bone on bone), MPa/mm; null = none")
-    joint_two_pass: bool = Field(True, description="joint contact both ways round (balanced two-pass: each bone's surface nodes kept "
+    joint_two_pass: bool = Field(False, description="joint contact both ways round (balanced two-pass: each bone's surface nodes kept "
                                  "out of the other, each on half its area); false: node-to-surface from the distal bone only, whose "
-                                 "convex proximal rims then sink into it unseen")
+                                 "convex proximal rims can sink into it unseen (coarse phantom, 100 MPa/mm stop: the worst overlap "
+                                 "1.20 mm either way, but each iteration 1.8x as long)")
 
 
 class PadConfig(_Strict):
