@@ -194,8 +194,9 @@ def test_pushoff_loads_the_forefoot_with_physiological_pressures(pushoff_dir):
     assert abs(_case(pushoff_dir, "baseline")["metatarsal2_angle_deg"]["loaded"] - 25.0) < 5.0
 
 
-@pytest.mark.xfail(strict=True, reason="issue 5: the midfoot gives way and joints close through their cartilage onto "
-                   "the bone stop (talocrural 1.29 mm at 134 MPa on the coarse phantom)")
+@pytest.mark.xfail(strict=True, reason="issue 5: the ankle's force, ~30 deg behind the dome's top, gathers on the "
+                   "plafond's posterior rim: the talus 0.76 mm into the tibia at 768 MPa on the 1000 MPa/mm bone stop "
+                   "(talocalcaneal 0.35, talonavicular 0.31; every other joint under 0.2 mm)")
 def test_pushoff_bones_do_not_interpenetrate(pushoff_dir):
     """No articular contact closes more than 0.2 mm past bone-on-bone (COPEN < 0: the cartilage
     layer squeezed out and the bones overlapping), a fifth of the phantom's 1.1 mm joint space; and

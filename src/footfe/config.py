@@ -56,7 +56,10 @@ class MaterialsConfig(_Strict):
         "cartilage Poisson ratio nu (thesis Table 2.2.2.1: 0.4): the joint's elastic foundation then uses the "
         "layer's confined modulus E_c (1 - nu) / ((1 + nu) (1 - 2 nu)), 2.16 MPa, as the elastic-foundation "
         "model of articular contact does (Blankevoort et al. 1991, Bei & Fregly 2004); null: E_c itself"))
-    bone_contact_stiffness: float | None = Field(100.0, gt=0, description="extra slope once a joint's cartilage layer is squeezed through (bone on bone), MPa/mm; null = none")
+    bone_contact_stiffness: float | None = Field(1000.0, gt=0, description="extra slope once a joint's cartilage layer is squeezed through (bone on bone), MPa/mm; null = none. "
+                                                 "Coarse phantom at the target: 1000 leaves the worst joint 0.76 mm into its partner and the "
+                                                 "rest under 0.36 mm in 108 iterations; 100 let the talus sink 1.21 mm into the tibia (106); "
+                                                 "10000 gets 0.29 mm but ~3 GPa on one rim node (126)")
     joint_two_pass: bool = Field(False, description="joint contact both ways round (balanced two-pass: each bone's surface nodes kept "
                                  "out of the other, each on half its area); false: node-to-surface from the distal bone only, whose "
                                  "convex proximal rims can sink into it unseen (coarse phantom, 100 MPa/mm stop: the worst overlap "
