@@ -74,7 +74,7 @@ def test_pose_turns_the_toes_rigidly_to_a_configured_mtp_extension(posed):
     _, foot, x0, info = posed
     fresh = copy.copy(foot)
     fresh.nodes = x0.copy()
-    want = info["mtp2_extension_deg"] + 0.5  # beyond ~1.7 deg more the coarse mesh's MTP1 dorsum inverts
+    want = info["mtp2_extension_deg"] + 0.5  # a few deg more inverts the coarse mesh's thin tissue over the MTP1 dorsum
     got = pose_foot(fresh, 25.0, want)
     bones = {n: np.unique(foot.tets[foot.tet_label == L.LABELS[n]]) for n in ("metatarsal2", "proximal_phalanx2", "distal_phalanx1")}
     assert mtp_extension(fresh.nodes, bones, find_landmarks(fresh).frame.anterior) == pytest.approx(want, abs=0.05)
@@ -84,7 +84,7 @@ def test_pose_turns_the_toes_rigidly_to_a_configured_mtp_extension(posed):
         dist = lambda x: np.linalg.norm(x[toe[:, None]] - x[toe[None, :40]], axis=2)  # noqa: E731
         assert np.abs(dist(fresh.nodes) - dist(x0)).max() < 1e-6  # rigid
     with pytest.raises(ModelError, match="inverts"):
-        pose_foot(copy.copy(fresh), 25.0, want + 3.0)
+        pose_foot(copy.copy(fresh), 25.0, want + 15.0)  # the margin is mesh-dependent (1.7 deg on one mesh, over 3.5 on another)
 
 
 def test_anatomy_placed_and_loads_shared_by_pcsa(foot_model, posed):
