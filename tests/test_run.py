@@ -195,8 +195,9 @@ def test_pushoff_loads_the_forefoot_with_physiological_pressures(pushoff_dir):
 
 
 @pytest.mark.xfail(strict=True, reason="issue 5: the ankle's force, ~30 deg behind the dome's top, gathers on the "
-                   "plafond's posterior rim: the talus 0.76 mm into the tibia at 768 MPa on the 1000 MPa/mm bone stop "
-                   "(talocalcaneal 0.35, talonavicular 0.31; every other joint under 0.2 mm)")
+                   "plafond's posterior rim: the talus 0.67 mm into the tibia at 675 MPa on the 1000 MPa/mm bone stop; "
+                   "proximal rims 0.36-0.60 mm into their distal partners (naviculocuneiform 1, TMT1, TMT5), unseen by "
+                   "one-pass contact")
 def test_pushoff_bones_do_not_interpenetrate(pushoff_dir):
     """No articular contact closes more than 0.2 mm past bone-on-bone (COPEN < 0: the cartilage
     layer squeezed out and the bones overlapping), a fifth of the phantom's 1.1 mm joint space; and

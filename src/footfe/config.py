@@ -57,12 +57,12 @@ class MaterialsConfig(_Strict):
         "layer's confined modulus E_c (1 - nu) / ((1 + nu) (1 - 2 nu)), 2.16 MPa, as the elastic-foundation "
         "model of articular contact does (Blankevoort et al. 1991, Bei & Fregly 2004); null: E_c itself"))
     bone_contact_stiffness: float | None = Field(1000.0, gt=0, description="extra slope once a joint's cartilage layer is squeezed through (bone on bone), MPa/mm; null = none. "
-                                                 "Coarse phantom at the target: 1000 leaves the worst joint 0.76 mm into its partner and the "
-                                                 "rest under 0.36 mm in 108 iterations; 100 let the talus sink 1.21 mm into the tibia (106); "
-                                                 "10000 gets 0.29 mm but ~3 GPa on one rim node (126)")
+                                                 "Coarse phantom at the target: with 1000 the talus sinks 0.67 mm into the tibia (675 MPa on its "
+                                                 "posterior rim row) and the other joints up to 0.60 mm, in 96 iterations; with 100, 1.32 mm (102); "
+                                                 "10000 keeps the slaves within 0.15 mm (1.5 GPa) but not the masters' rims (0.54 mm)")
     joint_two_pass: bool = Field(False, description="joint contact both ways round (balanced two-pass: each bone's surface nodes kept "
                                  "out of the other, each on half its area); false: node-to-surface from the distal bone only, whose "
-                                 "convex proximal rims can sink into it unseen (coarse phantom, 100 MPa/mm stop: the worst overlap "
+                                 "convex proximal rims can sink into it unseen (one coarse mesh, 100 MPa/mm stop: the worst overlap "
                                  "1.20 mm either way, but each iteration 1.8x as long)")
 
 

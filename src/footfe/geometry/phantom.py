@@ -268,13 +268,6 @@ def _ray_bones(p: PhantomParams) -> tuple[dict[str, Primitive], dict]:
     r_troch = 18 * s
     axis_c = np.array([tb[0], tb[1], dome_top - r_troch])
     trochlea = Cylinder(tuple(axis_c), r_troch, 14 * s, 2.5 * s, frame((0.0, 1.0, 0.0)))
-    # the mortise is the trochlea offset by the joint gap (its exact offset: radius, half length and
-    # rounding each + gap), so the carving leaves the trochlea whole. Cut by the trochlea itself,
-    # the carving lowered both bones by half the gap only where the plafond faces the dome, and the
-    # dome stood 0.4 mm proud behind the plafond's posterior rim (up to 1.4 mm at its rim row):
-    # turned 16 deg at push-off, that step rotated under the plafond and into it (1.3 mm).
-    g = float(p.joint_gap)
-    mortise = Cylinder(tuple(axis_c), r_troch + g, 14 * s + g, 2.5 * s + g, frame((0.0, 1.0, 0.0)))
     bones["talus"] = Union([
         Union([
             Ellipsoid(tuple(tb), (16 * s, 13.5 * s, 12 * s), frame(direction(8, 8))),
@@ -313,7 +306,7 @@ def _ray_bones(p: PhantomParams) -> tuple[dict[str, Primitive], dict]:
         RoundCone(tuple(plafond + np.array([0, 0, 4 * s])), (tb[0] - 2 * s, tb[1] + 2 * s, z_cut + 10), 17 * s, 12.5 * s),
         # medial malleolus: its tip ~8 mm above the sustentaculum tali (the deltoid ligament spans it)
         Ellipsoid((tb[0] + 2 * s, tb[1] + 17.5 * s, dome_top - 4 * s), (9 * s, 5.5 * s, 13 * s)),
-    ], k=4 * s), mortise)
+    ], k=4 * s), trochlea)
     # lateral malleolus: beside the talus, its tip clear of the calcaneus (no bone-bone contact there)
     lat = np.array([tb[0] - 5 * s, tb[1] - 21.0 * s, dome_top - 7 * s])
     bones["fibula"] = Union([

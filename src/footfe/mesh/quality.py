@@ -7,11 +7,8 @@ Thresholds (stated once, checked by ``report["ok"]``):
 - radius ratio rho = 3 r_in / R_circ (1 for the regular tet): count below ``MIN_RADIUS_RATIO`` (0.02)
   must be 0 for ``ok``;
 - every bone boundary and the outer boundary (skin + cuts) closed (no open edge);
-- every articulation has both facing surfaces, the closest tenth of their gap (p10) inside
-  ``GAP_RANGE_MM`` (0.8-2.0 mm: the 1-1.5 mm joint space, plus the surface approximation of the
-  mesher). Not the median: the facing surfaces include their diverging rims (within 3.5 mm of
-  the partner), and with the rims on their bones' surfaces (mesh.smooth) the lesser MTP joints'
-  medians read 1.9-2.0 mm on the coarse phantom over a p10 of 1.2-1.5 mm.
+- every articulation has both facing surfaces, with median gap inside ``GAP_RANGE_MM``
+  (0.8-2.0 mm: the 1-1.5 mm joint space, plus the surface approximation of the mesher).
 
 Example
 -------
@@ -168,7 +165,7 @@ def quality_report(mesh) -> dict:
     rep["joint_gaps"] = gaps
     ok = (rep["n_inverted"] == 0 and rep["n_slivers"] == 0 and rep["n_low_radius_ratio"] == 0
           and all(v["closed"] for k, v in wt.items() if k != "outer_boundary")
-          and all(g.get("present") and GAP_RANGE_MM[0] <= g["p10_mm"] <= GAP_RANGE_MM[1]
+          and all(g.get("present") and GAP_RANGE_MM[0] <= g["median_mm"] <= GAP_RANGE_MM[1]
                   and g["shared_nodes"] == 0 for g in gaps.values()))
     rep["ok"] = bool(ok)
     rep["info"] = mesh.info

@@ -6,8 +6,7 @@ conforming and valid:
 
 1. every boundary / interface triangle belongs to a *patch* = (label on one side, label on the other,
    on-the-cut-plane flag); nodes on one patch only are smoothed, nodes on two or more patches (junction
-   curves: skin/cut rim, joint-space rims, pinch copies) and cut-plane nodes stay fixed (a joint
-   space's rim node, all of whose faces bound one bone, is still projected in step 3);
+   curves: skin/cut rim, joint-space rims, pinch copies) and cut-plane nodes stay fixed;
 2. Taubin lambda/mu smoothing (no shrinkage) of those surface nodes over their surface neighbours;
 3. when the label volume is given, each smoothed node is then projected onto the 0.5 level set of
    its region's indicator blurred by a Gaussian of ``sigma`` mm (the bone's for a bone surface, the
@@ -82,7 +81,7 @@ def smooth_surfaces(mesh, iterations: int = 15, lam: float = 0.5, mu: float = -0
     for it in range(iterations):
         for f in (lam, mu):
             x = np.where(mv, x + f * (P @ x - x), x)
-    n_projected, n_caps, n_rim = 0, 0, 0
+    n_projected, n_caps = 0, 0
     if volume is not None:
         labels, spacing, origin = volume
         spacing = np.asarray(spacing, float)
@@ -96,22 +95,7 @@ def smooth_surfaces(mesh, iterations: int = 15, lam: float = 0.5, mu: float = -0
                                    np.where((pa == L.SOFT_TISSUE) & (pb == L.ACHILLES), L.ACHILLES, -2)))
         node_region = np.full(n, -2, np.int64)
         node_region[tri.ravel()] = np.repeat(region, 3)
-        # a junction node whose every face bounds the same bone (a joint space's rim: bone/void and
-        # bone/tissue) lies on that bone's surface: it is projected too, though not smoothed along
-        # its curve. Left where CGAL put it, a rim node of the coarse phantom's talus stood 1.4 mm
-        # proud of the trochlea into the ankle's joint space, and the talus turning under the
-        # plafond drove that one node 1 mm into the tibia at 106 MPa.
-        # (its third face, soft tissue on the joint space, is a skin-like free face: region -1)
-        bone_face = (region >= 1) & (region <= len(L.BONES))
-        r_lo, r_hi = np.full(n, 1 << 30, np.int64), np.full(n, -(1 << 30), np.int64)
-        np.minimum.at(r_lo, tri[bone_face].ravel(), np.repeat(region[bone_face], 3))
-        np.maximum.at(r_hi, tri[bone_face].ravel(), np.repeat(region[bone_face], 3))
-        other = np.zeros(n, bool)
-        other[tri[~bone_face & (region != -1)].ravel()] = True
-        rim = (n_patch > 1) & ~cut_nodes & (r_lo == r_hi) & ~other
-        node_region[rim] = r_lo[rim]
-        proj = (movable | rim) & (node_region != -2)
-        mv = (movable | rim)[:, None]
+        proj = movable & (node_region != -2)
         # each label's mask on its own bounding box (one pass over the volume for all of them, where
         # a mask of the whole volume per label cost ~0.11 s each, 3.6 s for the phantom's 32);
         # the margin covers project_to_level_set's own (4 sigma and two voxels), so nothing changes
@@ -128,7 +112,6 @@ def smooth_surfaces(mesh, iterations: int = 15, lam: float = 0.5, mu: float = -0
                 org = np.asarray(origin, float) + np.asarray(spacing, float) * [b.start for b in box]
             x[idx] = project_to_level_set(mask, spacing, org, x[idx], sigma)
             n_projected += len(idx)
-        n_rim = int((proj & rim).sum())
         max_move = max(max_move, 1.5 * float(spacing.max()))
         # a tet with all four nodes on a free boundary (a terrace's filling, or a bump) has nothing
         # left once they lie on one smooth surface: remove it rather than keep the terrace
@@ -192,7 +175,6 @@ def smooth_surfaces(mesh, iterations: int = 15, lam: float = 0.5, mu: float = -0
     mesh.nodes = trial
     mv_len = np.linalg.norm(trial - x0, axis=1)
     stats = {"smoothed_surface_nodes": int(movable.sum()), "projected_nodes": n_projected,
-             "projected_rim_nodes": n_rim,
              "cap_tets_removed": n_caps,
              "max_move_mm": float(mv_len.max()),
              "mean_surface_move_mm": float(mv_len[movable].mean()) if movable.any() else 0.0,
