@@ -24,7 +24,8 @@ _LAST: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 
 def contributions_for(model) -> list:
-    """One NodeToSurface contribution per ``model.contact_pairs`` entry (validated here)."""
+    """One contribution per ``model.contact_pairs`` entry (validated here): a NodeToSurface, or a
+    TwoPass for a ``two_pass`` pair."""
     from footfe.contact.nts import NodeToSurface, TwoPass
 
     names = [getattr(p, "name", None) for p in model.contact_pairs]

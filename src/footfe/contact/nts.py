@@ -333,7 +333,8 @@ class NodeToSurface:
     'SURFACE TO SURFACE'``: weight = facet area x rule weight, slave shape functions N^s),
     so f_s = -w p N^s n. The segment form transmits a uniform pressure exactly across
     non-matching meshes (the contact patch test), node-to-surface does not. Nodal outputs are
-    the area-weighted averages sum_q w_q N^s_qa v_q / sum_q w_q N^s_qa."""
+    the area-weighted averages sum_q w_q N^s_qa v_q / sum_q w_q N^s_qa. ``weight`` scales every
+    w_q (each pass of a TwoPass: 0.5)."""
 
     def __init__(self, model: Model, pair: ContactPair, weight: float = 1.0):
         self.model, self.pair = model, pair
@@ -433,8 +434,8 @@ class NodeToSurface:
         # foot), so a joint's slave point behind its master facet's plane is a projection artefact
         # at the surfaces' rims, measured against an edge facet's extended plane (the coarse
         # phantom: 0-3 such points per joint and pass, up to 2.5 mm "deep"). Pressed, it would
-        # push the joint apart through the bone stop at no load (with a 1000 MPa/mm stop the
-        # first increment inverted bone elements). It is left out of the contact for good.
+        # push the joint apart through the bone stop at no load (two-pass, 1000 MPa/mm: the first
+        # increment inverted bone elements). It is left out of the contact for good.
         self.behind = pen if self.law.uses_thickness() else np.zeros(nq, bool)
         if self.behind.any():
             self.messages.append(f"contact pair {pair.name!r}: {int(pen.sum())} slave point(s) of {pair.slave} lie behind their master "
@@ -792,8 +793,6 @@ class NodeToSurface:
         return [sb | mb] if mb else [sb | {GROUND}]
 
 
-
-
 class TwoPass:
     """Balanced two-pass contact of a ContactPair with ``two_pass``: the pair as given and its
     mirror (slave and master swapped), each a NodeToSurface whose contact points carry half their
@@ -810,7 +809,7 @@ class TwoPass:
         from dataclasses import replace
 
         self.model, self.pair = model, pair
-        mirror = replace(pair, name=pair.name, slave=pair.master, master=pair.slave, two_pass=False)
+        mirror = replace(pair, slave=pair.master, master=pair.slave, two_pass=False)
         self.passes = (NodeToSurface(model, replace(pair, two_pass=False), weight=0.5), NodeToSurface(model, mirror, weight=0.5))
         self.slave = np.concatenate([c.slave for c in self.passes])
         self.messages = [m for c in self.passes for m in c.messages]
