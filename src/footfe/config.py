@@ -63,7 +63,7 @@ class MaterialsConfig(_Strict):
     joint_two_pass: bool = Field(False, description="joint contact both ways round (balanced two-pass: each bone's surface nodes kept "
                                  "out of the other, each on half its area); false: node-to-surface from the distal bone only, whose "
                                  "convex proximal rims can sink into it unseen (one coarse mesh, 100 MPa/mm stop: the worst overlap "
-                                 "1.20 mm either way, but each iteration 1.8x as long)")
+                                 "1.20 mm either way, but each iteration up to 1.8x as long)")
 
 
 class PadConfig(_Strict):
