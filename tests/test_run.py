@@ -177,19 +177,28 @@ def test_pushoff_reaches_the_target_grf_in_equilibrium_with_tension_only_members
 def test_pushoff_loads_the_forefoot_with_physiological_pressures(pushoff_dir):
     """Heel off, the forefoot (heads and toes) carrying at least 80 % of the plantar force, the
     sub-MTH2 peak under the barefoot in-vivo 0.36 +/- 0.10 MPa (a soft pad lowers it) but above
-    0.1 MPa, and the toe-flexors-off case loading the toes less and the heads more (thesis)."""
-    force = {}
+    0.1 MPa, and the toe-flexors-off case loading the toes less and the heads more (thesis).
+
+    "The heads more" is asserted on the sub-MTH peak pressures, the thesis's measure. On the 17 runs
+    kept from sessions 11-16 they rose by 3-13 % (MTH2 and the highest head; 11-13 % with session
+    16's model). The heads' summed *force* does not move reliably: the toes' lost load goes mostly
+    to the midfoot (82-88 -> 120 N with session 16's model; the long toe flexors also hold the arch
+    up), and the heads' share changed by -12 to +16 N between meshes of the same phantom."""
+    toes, peak2, peak = {}, {}, {}
     for name in ("baseline", "toe_flexors_off"):
         r = _case(pushoff_dir, name)["plantar_regions"]
         f = {k: v["force_N"] for k, v in r.items()}
         total = sum(f.values())
         assert f["heel_medial"] == 0 and f["heel_lateral"] == 0
         heads = sum(f[f"MTH{k}"] for k in range(1, 6))
-        toes = f["hallux"] + f["lesser_toes"]
-        assert heads + toes >= 0.8 * total, f
+        toes[name] = f["hallux"] + f["lesser_toes"]
+        assert heads + toes[name] >= 0.8 * total, f
         assert 100.0 < r["MTH2"]["peak_pressure_kPa"] < 460.0
-        force[name] = heads, toes
-    assert force["toe_flexors_off"][1] < force["baseline"][1] and force["toe_flexors_off"][0] > force["baseline"][0]
+        peak2[name] = r["MTH2"]["peak_pressure_kPa"]
+        peak[name] = max(r[f"MTH{k}"]["peak_pressure_kPa"] for k in range(1, 6))
+    assert toes["toe_flexors_off"] < toes["baseline"], toes
+    assert peak2["toe_flexors_off"] > peak2["baseline"], peak2
+    assert peak["toe_flexors_off"] > peak["baseline"], peak
     # the second metatarsal stays near its posed 25 deg (thesis: 26.8 deg after loading)
     assert abs(_case(pushoff_dir, "baseline")["metatarsal2_angle_deg"]["loaded"] - 25.0) < 5.0
 
