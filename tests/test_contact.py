@@ -531,3 +531,37 @@ def test_joint_points_starting_behind_their_master_are_left_out():
     assert np.abs(f[c.slave[c.behind]]).max() == 0.0  # (nodes 0-0.05 mm apart press: t_min)
     hard = NodeToSurface(m, ContactPair("joint", "UP_BOTTOM", "LO_TOP", Interaction("H", Hard(stiffness=50.0))))
     assert not hard.behind.any() and np.abs(hard.evaluate(u, False)[0]).max() > 0
+
+
+@pytest.mark.parametrize("rounding", [0.0, 0.1])
+def test_augmented_bone_stop_meets_its_penetration_tolerance_at_the_same_load(rounding):
+    """Two bone blocks pressed by 30 N through a 0.5 mm cartilage layer (1 mm^2): the layer carries
+    E_c = 1.01 MPa at bone on bone, the 100 MPa/mm stop the rest. The plain penalty leaves the
+    closed-form penetration (30 - 1.01) / (100 + 1.01) = 0.287 mm; the augmented stop (Uzawa
+    multipliers) ends within its 0.01 mm tolerance with the same uniform 30 MPa and the load
+    carried exactly once."""
+    import dataclasses
+
+    from footfe.contact.verification import joint_model, solve_with_state
+
+    opts = SolverOptions(residual_tol=1e-6, displacement_tol=1e-6)
+    law = ElasticFoundation(1.01, thickness=0.5, stop_stiffness=100.0, smoothing=rounding)
+    out = {}
+    for aug in (False, True):
+        m = joint_model(gap0=0.5, gap1=0.5, force=30.0, law=dataclasses.replace(law, augmented=aug, penetration_tol=0.01))
+        sol, (st,) = solve_with_state(m, opts)
+        assert sol.converged
+        out[aug] = st
+        assert st.total_normal == pytest.approx(30.0, rel=1e-6)
+        assert np.allclose(st.cpress[st.cpress > 0], 30.0, rtol=0.02)
+    pen = {a: float(np.max(-out[a].copen[np.isfinite(out[a].copen)])) for a in out}
+    if rounding == 0.0:
+        assert pen[False] == pytest.approx((30.0 - 1.01) / 101.01, rel=0.02)
+    else:
+        assert pen[False] > 0.25
+    assert 0.0 <= pen[True] <= 0.01 + 1e-9, pen
+
+
+def test_augmented_stop_needs_a_stop():
+    with pytest.raises(ModelError, match="stop_stiffness"):
+        ElasticFoundation(1.01, augmented=True)

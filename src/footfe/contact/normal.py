@@ -76,6 +76,14 @@ class Hard(NormalLaw):
         closed = q > 0
         return np.where(closed, q, 0.0), np.where(closed | (h >= 0), k, 0.0) * np.ones_like(h)
 
+    def multiplier(self, h, t_c, lam, k=None):
+        """Uzawa update: the new multiplier is the current pressure, lam + k h (>= 0)."""
+        return self.pressure(h, t_c, k=k, lam=lam)[0]
+
+    def excess(self, h, L):
+        """Penetration past the tolerance, as a multiple of it (> 1: augment again)."""
+        return np.maximum(h, 0.0) / (self.penetration_tol * L)
+
 
 @dataclass(frozen=True)
 class Linear(NormalLaw):
@@ -173,6 +181,14 @@ class ElasticFoundation(NormalLaw):
     #: rounding width (mm) of the stop's kink only (None = ``smoothing``): the stop is ~100x stiffer
     #: than the layer, so the same width gives it 100x the curvature
     stop_smoothing: float | None = None
+    #: augmented Lagrangian on the stop: a per-point multiplier lam (MPa) shifts the stop's kink to
+    #: h = -lam / k, p_stop = k ramp(h + lam / k), and is updated to the stop's pressure (Uzawa) at
+    #: a converged iterate whose bone-on-bone penetration exceeds ``penetration_tol`` (mm), at most
+    #: ``max_augmentations`` times an increment; the multipliers carry over to the next increment.
+    #: A penalty alone needs k ~ p / tol: 2.2 GPa on a rim row at 0.2 mm with k = 10000 MPa/mm.
+    augmented: bool = False
+    penetration_tol: float = 0.1
+    max_augmentations: int = 3
     keyword = "FOUNDATION"
 
     def __post_init__(self):
@@ -186,13 +202,18 @@ class ElasticFoundation(NormalLaw):
             raise ModelError(f"elastic foundation: smoothing widths must be >= 0 mm, got {self.smoothing}, {self.stop_smoothing}")
         if not 0 < self.t_min <= self.t_max:
             raise ModelError(f"elastic foundation: need 0 < t_min <= t_max, got {self.t_min}, {self.t_max}")
+        if self.augmented and not self.stop_stiffness:
+            raise ModelError("elastic foundation: augmentation acts on the bone stop; give stop_stiffness (MPa/mm) or augmented=False")
+        if not self.penetration_tol > 0 or self.max_augmentations < 0:
+            raise ModelError(f"elastic foundation: need penetration_tol > 0 mm and max_augmentations >= 0, got "
+                             f"{self.penetration_tol}, {self.max_augmentations}")
 
     def thicknesses(self, initial_gap: np.ndarray) -> np.ndarray:
         if self.thickness is not None:
             return np.full(len(initial_gap), float(self.thickness))
         return np.clip(initial_gap, self.t_min, self.t_max)
 
-    def pressure(self, h, t_c):
+    def pressure(self, h, t_c, lam=None):
         h = np.asarray(h, float)
         k = self.modulus / np.asarray(t_c, float)
         if self.smoothing > 0:
@@ -201,14 +222,25 @@ class ElasticFoundation(NormalLaw):
             closed = h >= -t_c  # touching the layer counts as closed (stiffness present at zero pressure)
             p, dp = np.where(closed, k * (t_c + h), 0.0), np.where(closed, k, 0.0)
         if self.stop_stiffness:
-            ws = self.smoothing if self.stop_smoothing is None else self.stop_smoothing
-            if ws > 0:
-                ps, dps = _rounded_ramp(h, self.stop_stiffness, ws)
-            else:
-                through = h > 0
-                ps, dps = np.where(through, self.stop_stiffness * h, 0.0), np.where(through, self.stop_stiffness, 0.0)
+            ps, dps = self._stop(h if lam is None else h + lam / self.stop_stiffness)
             p, dp = p + ps, dp + dps
         return p, dp
+
+    def _stop(self, c):
+        ws = self.smoothing if self.stop_smoothing is None else self.stop_smoothing
+        if ws > 0:
+            return _rounded_ramp(c, self.stop_stiffness, ws)
+        through = c > 0
+        return np.where(through, self.stop_stiffness * c, 0.0), np.where(through, self.stop_stiffness, 0.0)
+
+    def multiplier(self, h, t_c, lam, k=None):
+        """Uzawa update: the new multiplier is the stop's current pressure (the layer's is not
+        augmented: it is a constitutive law, not a constraint)."""
+        return self._stop(np.asarray(h, float) + lam / self.stop_stiffness)[0]
+
+    def excess(self, h, L):
+        """Bone-on-bone penetration past the tolerance (mm), as a multiple of it."""
+        return np.maximum(h, 0.0) / self.penetration_tol
 
     def reach(self, t_c):
         return np.asarray(t_c, float) + 0.5 * self.smoothing  # the rounding carries pressure from t_c + w/2

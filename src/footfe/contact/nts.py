@@ -543,6 +543,8 @@ class NodeToSurface:
         hv = np.where(valid, h, -1e30)
         if isinstance(self.law, Hard):
             p, dp = self.law.pressure(hv, self.t_c, k=self.k_pen, lam=self.lam if self.law.augmented else None)
+        elif getattr(self.law, "augmented", False):
+            p, dp = self.law.pressure(hv, self.t_c, lam=self.lam)
         else:
             p, dp = self.law.pressure(hv, self.t_c)
         closed = valid & ((p > 0) | (dp > 0))
@@ -686,7 +688,7 @@ class NodeToSurface:
         _, _, st, _ = self._evaluate(u, False)
         self.state = st
         last = self._last
-        if isinstance(self.law, Hard) and self.law.augmented:
+        if getattr(self.law, "augmented", False):
             self.lam_conv = self.lam.copy()
         status = last["status"]
         if self.friction is not None:
@@ -729,13 +731,13 @@ class NodeToSurface:
             return None
         last = self._last
         p, status = last["p"], last["status"]
-        if isinstance(self.law, Hard) and self.law.augmented:
+        if getattr(self.law, "augmented", False):
             closed = status > 0
-            pen = np.where(closed, np.maximum(last["h"], 0.0), 0.0)
-            worst = float((pen / (self.law.penetration_tol * self.L)).max()) if len(pen) else 0.0
+            worst = float(np.where(closed, self.law.excess(last["h"], self.L), 0.0).max()) if len(p) else 0.0
             if worst > 1.0 and self._n_aug < self.law.max_augmentations:
                 self._n_aug += 1
-                self.lam = np.where(closed, p, 0.0)
+                k = self.k_pen if isinstance(self.law, Hard) else None
+                self.lam = np.where(closed, self.law.multiplier(last["h"], self.t_c, self.lam, k=k), 0.0)
                 return f"contact pair {self.pair.name!r}: augmented-Lagrangian update {self._n_aug} (penetration {worst:.2g} x tolerance)"
         # CalculiX's rule (checkconvergence: the contact set must be stable): a point that opened or
         # closed refuses convergence; one that only changed between stick and slip does not, the

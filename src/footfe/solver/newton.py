@@ -289,7 +289,9 @@ class _Partition:
             add = np.sort(ekeys[~found])
             self._insert(add[np.concatenate(([True], add[1:] != add[:-1]))])
             pos = np.searchsorted(self.keys, ekeys)
-        data = np.bincount(pos, weights=E.data[keep], minlength=len(self.keys))
+        # astype: NumPy's bincount of no entries is int64 even with weights (no contact coupling
+        # on a free DOF yet), which the float add below refuses
+        data = np.bincount(pos, weights=E.data[keep], minlength=len(self.keys)).astype(np.float64, copy=False)
         data[self.base_pos] += base
         return sp.csc_matrix((data, self.indices, self.indptr), shape=(self.nf, self.nf))
 
