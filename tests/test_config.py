@@ -31,6 +31,8 @@ def test_the_thesis_cases_example_defines_both_cases_and_keeps_every_other_defau
         ("a: [", "not valid YAML"),
         ("loading: {cases: [{name: a}, {name: a}]}", r"loading.cases: .*case names must be unique .*repeated: a"),
         ("loading: {cases: []}", r"loading.cases: List should have at least 1 item"),
+        ("materials: {bone_contact_stiffness: null, bone_penetration_tol: 0.1}", r"materials: .*give bone_contact_stiffness"),
+        ("materials: {bone_penetration_tol: 0}", r"materials.bone_penetration_tol: Input should be greater than 0"),
     ],
 )
 def test_bad_config_names_key_and_allowed_values(text, match):

@@ -69,6 +69,13 @@ class MaterialsConfig(_Strict):
                                  "convex proximal rims can sink into it unseen (one coarse mesh, 100 MPa/mm stop: the worst overlap "
                                  "1.20 mm either way, but each iteration up to 1.8x as long)")
 
+    @model_validator(mode="after")
+    def _augmentation_needs_a_stop(self):
+        if self.bone_penetration_tol is not None and self.bone_contact_stiffness is None:
+            raise ValueError("bone_penetration_tol augments the bone stop, but bone_contact_stiffness is null: "
+                             "give bone_contact_stiffness (MPa/mm, default 1000) or set bone_penetration_tol to null")
+        return self
+
 
 class PadConfig(_Strict):
     enabled: bool = True
