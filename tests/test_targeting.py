@@ -198,3 +198,45 @@ def test_a_resumed_search_from_a_state_with_no_grf_yet_still_loads():
     r = find_tmf(toy, resumed, target=1.0, rel_tol=0.01, tmf0=t0, progress=lambda rec, tmf, g: loads.append(tmf))
     assert r.converged and abs(r.grf[2] - 1.0) <= 0.01, r.message
     assert loads[0] > t0 * 1.01
+
+
+class _Augmented:
+    """A stand-in for an augmented contact: no force, a penetration 'excess' that each Uzawa
+    update (a refusal of a converged iterate while ``augment`` is on) divides by 3."""
+
+    def __init__(self, n_dof, excess=20.0):
+        self.n_dof, self.excess, self.augment, self.updates = n_dof, excess, False, 0
+
+    def evaluate(self, u, tangent=True):
+        return np.zeros(self.n_dof), None, True
+
+    def max_excess(self):
+        return self.excess
+
+    def begin_increment(self, u):
+        self._done = False
+
+    def check_iteration(self):
+        if self.augment and self.excess > 1.0 and not self._done:
+            self._done, self.excess, self.updates = True, self.excess / 3.0, self.updates + 1
+            return "augmented-Lagrangian update"
+        return None
+
+
+def test_the_landed_state_is_settled_by_augmentation_then_checked_again():
+    """With ``augment``, the search lands with the plain law, then a step at the same TMF runs
+    one update an increment until no contribution exceeds its tolerance (20 -> 6.7 -> 2.2 ->
+    0.74: three increments), and ends there with the GRF checked again."""
+    toy = _Toy(initial_increment=0.05)
+    aug = _Augmented(3 * len(toy.model.nodes))
+    recs, msgs = [], []
+    solver = NewtonSolver(toy.model, SolverOptions(), contributions=[aug], on_increment=recs.append)
+    r = find_tmf(toy, solver, target=1.0, rel_tol=0.01, tmf0=0.5, augment=[aug], log=msgs.append)
+    assert r.converged, r.message
+    assert aug.updates == 3 and aug.excess <= 1.0
+    settle = [x for x in recs if x.step == "augmentation" and x.converged]
+    assert len(settle) == 3
+    assert r.history[-1][0] == pytest.approx(r.history[-2][0]) and abs(r.grf[2] - 1.0) <= 0.01
+    assert any(m.startswith("settled:") and "0.74 x its tolerance" in m for m in msgs), msgs
+    # updates happen only once the search has landed
+    assert all(x.step == "augmentation" for x in recs[-3:]) and not any(x.step == "augmentation" for x in recs[:-3])

@@ -61,9 +61,9 @@ class MaterialsConfig(_Strict):
                                                  "posterior rim row) and the other joints up to 0.60 mm, in 96 iterations; with 100, 1.32 mm (102); "
                                                  "10000 keeps the slaves within 0.15 mm (1.5 GPa) but not the masters' rims (0.54 mm)")
     bone_penetration_tol: float | None = Field(None, gt=0, description=(
-        "augmented Lagrangian on the bone stop: at a converged iterate with a joint's bone-on-bone penetration over "
-        "this (mm), each contact point's stop multiplier is updated to its pressure (Uzawa; up to 3 times an "
-        "increment, carried over to the next); null: the plain penalty"))
+        "augmented Lagrangian on the bone stop once the GRF search has landed: while a joint's bone-on-bone "
+        "penetration exceeds this (mm), each contact point's stop multiplier is updated to its pressure (Uzawa), one "
+        "update an increment of a step at the same TMF, and the GRF is checked again; null: the plain penalty"))
     joint_two_pass: bool = Field(False, description="joint contact both ways round (balanced two-pass: each bone's surface nodes kept "
                                  "out of the other, each on half its area); false: node-to-surface from the distal bone only, whose "
                                  "convex proximal rims can sink into it unseen (one coarse mesh, 100 MPa/mm stop: the worst overlap "

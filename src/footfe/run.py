@@ -52,6 +52,15 @@ INITIAL_INCREMENT = {"coarse": 0.2, "standard": 0.05}
 MAX_INCREMENT = {"coarse": 550.0, "standard": None}
 
 
+def joint_contacts(solver) -> list:
+    """The solver's articular contact contributions (cartilage law with a bone stop)."""
+    from footfe.contact.normal import ElasticFoundation
+
+    return [c for c in solver.system.contributions
+            if getattr(c, "pair", None) is not None and isinstance(c.pair.interaction.normal, ElasticFoundation)
+            and c.pair.interaction.normal.stop_stiffness]
+
+
 def phantom_params(cfg: Config):
     from footfe.geometry.phantom import PhantomParams
 
@@ -389,7 +398,8 @@ def run(cfg: Config, out: Path | None = None, resume: bool = False, overwrite: b
                           tmf0=tmf0 if tmf0 is not None else cfg.loading.initial_tmf, max_trials=cfg.loading.max_trials,
                           log=lambda m, name=case.name: log(f"  [{name}] {m}"), on_trial=record_trial, progress=progress,
                           checkpoint=lambda u, tmf, f=state_file: np.savez(f, u=u, tmf=tmf),
-                          max_increment=cfg.solver.max_increment or MAX_INCREMENT[cfg.resolution])
+                          max_increment=cfg.solver.max_increment or MAX_INCREMENT[cfg.resolution],
+                          augment=joint_contacts(solver) if cfg.materials.bone_penetration_tol is not None else None)
         wall = time.perf_counter() - t0
         sol = solver.solution()
         sol.converged = sol.converged and result.converged

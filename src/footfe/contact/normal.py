@@ -188,7 +188,7 @@ class ElasticFoundation(NormalLaw):
     #: A penalty alone needs k ~ p / tol: 2.2 GPa on a rim row at 0.2 mm with k = 10000 MPa/mm.
     augmented: bool = False
     penetration_tol: float = 0.1
-    max_augmentations: int = 3
+    max_augmentations: int = 1
     keyword = "FOUNDATION"
 
     def __post_init__(self):

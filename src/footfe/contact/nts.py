@@ -461,6 +461,10 @@ class NodeToSurface:
         self.anchor_bary = np.zeros((nq, 3)) if self.plane is None else np.full((nq, 3), np.nan)  # barycentric / plane point
         self.lam_conv = np.zeros(nq)
         self.lam = np.zeros(nq)
+        #: Uzawa updates of the multipliers at converged iterates (laws with ``multiplier``); the
+        #: law's ``augmented`` switches them on from the start, a caller may switch them on later
+        #: (the push-off search at its landed state: footfe.model.targeting.find_tmf)
+        self.augment = bool(getattr(self.law, "augmented", False))
         self._start_tri, self._start_bary = self.anchor_tri.copy(), self.anchor_bary.copy()
         self._status_check = self.status_conv.copy()
         self._n_aug = 0
@@ -542,8 +546,8 @@ class NodeToSurface:
         valid = (pr.tri >= 0) & (h <= self.h_max) & (h > -(self.reach + 1e-12 * self.L)) & ~self.off
         hv = np.where(valid, h, -1e30)
         if isinstance(self.law, Hard):
-            p, dp = self.law.pressure(hv, self.t_c, k=self.k_pen, lam=self.lam if self.law.augmented else None)
-        elif getattr(self.law, "augmented", False):
+            p, dp = self.law.pressure(hv, self.t_c, k=self.k_pen, lam=self.lam)
+        elif hasattr(self.law, "multiplier"):
             p, dp = self.law.pressure(hv, self.t_c, lam=self.lam)
         else:
             p, dp = self.law.pressure(hv, self.t_c)
@@ -688,8 +692,7 @@ class NodeToSurface:
         _, _, st, _ = self._evaluate(u, False)
         self.state = st
         last = self._last
-        if getattr(self.law, "augmented", False):
-            self.lam_conv = self.lam.copy()
+        self.lam_conv = self.lam.copy()
         status = last["status"]
         if self.friction is not None:
             x, pr, xs = last["x"], last["proj"], last["xs"]
@@ -731,10 +734,10 @@ class NodeToSurface:
             return None
         last = self._last
         p, status = last["p"], last["status"]
-        if getattr(self.law, "augmented", False):
-            closed = status > 0
-            worst = float(np.where(closed, self.law.excess(last["h"], self.L), 0.0).max()) if len(p) else 0.0
+        if self.augment:
+            worst = self.max_excess()
             if worst > 1.0 and self._n_aug < self.law.max_augmentations:
+                closed = status > 0
                 self._n_aug += 1
                 k = self.k_pen if isinstance(self.law, Hard) else None
                 self.lam = np.where(closed, self.law.multiplier(last["h"], self.t_c, self.lam, k=k), 0.0)
@@ -746,6 +749,14 @@ class NodeToSurface:
         if changed:
             return f"contact pair {self.pair.name!r}: {changed} contact point(s) opened or closed in the last iteration"
         return None
+
+    def max_excess(self) -> float:
+        """The last evaluation's largest penetration past the law's tolerance, as a multiple of it
+        (> 1: an augmentation would follow); 0 for a law without one."""
+        if self._last is None or not hasattr(self.law, "excess") or not len(self._last["p"]):
+            return 0.0
+        closed = self._last["status"] > 0
+        return float(np.where(closed, self.law.excess(self._last["h"], self.L), 0.0).max())
 
     # --------------------------------------------------------------------------- constraints
     def coupled_bodies(self, model: Model) -> list[set[int]]:
@@ -841,11 +852,21 @@ class TwoPass:
             c.end_iteration()
 
     def check_iteration(self):
+        # every pass, so that both update their multipliers in the same iterate
+        refusals = [r for r in (c.check_iteration() for c in self.passes) if r is not None]
+        return refusals[0] if refusals else None
+
+    @property
+    def augment(self) -> bool:
+        return all(c.augment for c in self.passes)
+
+    @augment.setter
+    def augment(self, on: bool) -> None:
         for c in self.passes:
-            r = c.check_iteration()
-            if r is not None:
-                return r
-        return None
+            c.augment = on
+
+    def max_excess(self) -> float:
+        return max(c.max_excess() for c in self.passes)
 
     def coupled_bodies(self, model: Model) -> list[set[int]]:
         return [g for c in self.passes for g in c.coupled_bodies(model)]

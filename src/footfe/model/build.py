@@ -573,7 +573,6 @@ def build_foot_model(foot, pad, cfg: Config) -> FootModel:
                                                                           cfg.materials.cartilage_poisson),
                                                        stop_stiffness=cfg.materials.bone_contact_stiffness,
                                                        smoothing=JOINT_ROUNDING,
-                                                       augmented=cfg.materials.bone_penetration_tol is not None,
                                                        penetration_tol=cfg.materials.bone_penetration_tol or 0.1))
     for a in L.ARTICULATIONS:
         ms, ss = f"{a.name}__{a.master}".upper(), f"{a.name}__{a.slave}".upper()

@@ -35,7 +35,8 @@ class TargetingResult:
 
 def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, muscle_scale=None,
              tmf0: float | None = None, max_trials: int = 8, log=None, on_trial=None, reach: float = 10.0,
-             progress=None, checkpoint=None, max_increment: float | None = None) -> TargetingResult:
+             progress=None, checkpoint=None, max_increment: float | None = None, augment=None,
+             settle_increments: int = 8) -> TargetingResult:
     """Drive ``solver`` (a NewtonSolver on ``fm.model``) through TMF trials until |GRF_z - target| <= rel_tol * target.
 
     ``tmf0``: the first guess (default half the thesis TMF); the first trial's step runs towards
@@ -44,7 +45,15 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
     grf)`` is called after each converged trial (e.g. to save the state for a resume);
     ``progress(record, tmf, grf_z)`` after each converged increment (the solver's IncrementRecord)
     and ``checkpoint(u, tmf)`` with its state (e.g. to resume from the last converged increment).
-    ``max_increment``: the largest increment, N of TMF (None: the step's own maximum)."""
+    ``max_increment``: the largest increment, N of TMF (None: the step's own maximum).
+
+    ``augment``: contact contributions (``augment`` flag, ``max_excess()``) whose penetration is
+    driven under their law's tolerance at the landed state: their augmented-Lagrangian updates are
+    switched on there, and a step at the same TMF (up to ``settle_increments`` increments, one
+    update each) settles the multipliers; its GRF is checked again, and the search goes on (with
+    the updates on) while it is off the target. Landing with the plain penalty and settling once
+    costs a few iterations an update; updating in every increment of the search cost 10-16
+    iterations an increment instead of 6-9 (coarse push-off, session 17)."""
     from footfe.anatomy.atlas import THESIS_TMF
 
     tmf = float(tmf0 if tmf0 is not None else THESIS_TMF * 0.5)
@@ -123,6 +132,18 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
             on_trial(reached, grf)
         if log:
             log(f"TMF trial {k}: TMF = {reached:.1f} N -> vertical GRF = {grf[2]:.1f} N (target {target:.1f} N)")
+        if abs(grf[2] - target) <= rel_tol * target and augment:
+            settled = _settle(fm, solver, reached, muscle_scale, augment, settle_increments, log, progress, checkpoint)
+            if settled is not None:
+                return TargetingResult(reached, fm.grf(solver.reactions()), False, hist[1:], settled)
+            grf = fm.grf(solver.reactions())
+            hist.append((reached, float(grf[2])))
+            points.append(hist[-1])
+            if on_trial:
+                on_trial(reached, grf)
+            if log:
+                log(f"settled: TMF = {reached:.1f} N -> vertical GRF = {grf[2]:.1f} N, the worst penetration "
+                    f"{max(c.max_excess() for c in augment):.2f} x its tolerance")
         if abs(grf[2] - target) <= rel_tol * target:
             return TargetingResult(reached, grf, True, hist[1:], f"GRF within {rel_tol:.1%} after {k} trial(s)")
         (t0, g0), (t1, g1) = points[-2], points[-1]
@@ -138,6 +159,32 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
         tmf = float(np.clip(nxt, 0.25 * t1, 6.0 * t1))
     return TargetingResult(hist[-1][0], grf, False, hist[1:],
                            f"GRF target not reached within {max_trials} trials (last {grf[2]:.1f} N)")
+
+
+def _settle(fm, solver, tmf, muscle_scale, augment, n, log, progress, checkpoint) -> str | None:
+    """Augmented-Lagrangian updates at a fixed TMF: a step of ``n`` increments of no load change,
+    each converged increment updating the multipliers once (the contact refuses its converged
+    iterate and Newton re-converges), ended as soon as no contribution exceeds its tolerance.
+    None when it converged, else the failure's message."""
+    for c in augment:
+        c.augment = True
+    if max(c.max_excess() for c in augment) <= 1.0:
+        return None
+    step = fm.step("augmentation", tmf, muscle_scale)
+    step = replace(step, incrementation=replace(step.incrementation, initial=1.0 / n, maximum=1.0 / n,
+                                                minimum=min(step.incrementation.minimum, 1.0 / n)))
+
+    def monitor(t, rf, u):
+        if progress:
+            progress(solver.history[-1], tmf, float(fm.grf(rf)[2]))
+        if checkpoint:
+            checkpoint(u, tmf)
+        return t if max(c.max_excess() for c in augment) <= 1.0 else None
+
+    summ = solver.run_step(step, monitor=monitor)
+    if not summ.converged:
+        return f"the augmented-Lagrangian settling at TMF {tmf:.1f} N did not converge: {summ.message}"
+    return None
 
 
 def _landing(points: list[tuple[float, float]], target: float) -> float | None:
