@@ -202,25 +202,34 @@ def test_a_resumed_search_from_a_state_with_no_grf_yet_still_loads():
 
 class _Augmented:
     """A stand-in for an augmented contact: no force, a penetration 'excess' that each Uzawa
-    update (a refusal of a converged iterate while ``augment`` is on) divides by 3."""
+    update (a refusal of a converged iterate while ``augment`` is on) divides by 3, taking effect
+    when the increment is accepted (as NodeToSurface.max_excess)."""
 
-    def __init__(self, n_dof, excess=20.0):
+    def __init__(self, n_dof, excess=20.0, fail_full_update=False):
         self.n_dof, self.excess, self.augment, self.updates = n_dof, excess, False, 0
+        self.relaxation, self.fail, self._pending = 1.0, fail_full_update, None
 
     def evaluate(self, u, tangent=True):
-        return np.zeros(self.n_dof), None, True
+        f = np.zeros(self.n_dof)
+        if self.fail and self._pending is not None and self.relaxation == 1.0:
+            f[-3:] = 1e6  # a full update this model cannot take: it turns the block inside out
+        return f, None, True
 
     def max_excess(self):
         return self.excess
 
     def begin_increment(self, u):
-        self._done = False
+        self._pending = None
 
     def check_iteration(self):
-        if self.augment and self.excess > 1.0 and not self._done:
-            self._done, self.excess, self.updates = True, self.excess / 3.0, self.updates + 1
+        if self.augment and self.excess > 1.0 and self._pending is None:
+            self._pending = self.excess / 3.0
             return "augmented-Lagrangian update"
         return None
+
+    def accept_increment(self, u):
+        if self._pending is not None:
+            self.excess, self.updates = self._pending, self.updates + 1
 
 
 def test_the_landed_state_is_settled_by_augmentation_then_checked_again():
@@ -234,9 +243,21 @@ def test_the_landed_state_is_settled_by_augmentation_then_checked_again():
     r = find_tmf(toy, solver, target=1.0, rel_tol=0.01, tmf0=0.5, augment=[aug], log=msgs.append)
     assert r.converged, r.message
     assert aug.updates == 3 and aug.excess <= 1.0
-    settle = [x for x in recs if x.step == "augmentation" and x.converged]
+    settle = [x for x in recs if x.step.startswith("augmentation") and x.converged]
     assert len(settle) == 3
     assert r.history[-1][0] == pytest.approx(r.history[-2][0]) and abs(r.grf[2] - 1.0) <= 0.01
     assert any(m.startswith("settled:") and "0.74 x its tolerance" in m for m in msgs), msgs
     # updates happen only once the search has landed
-    assert all(x.step == "augmentation" for x in recs[-3:]) and not any(x.step == "augmentation" for x in recs[:-3])
+    assert [x.step for x in recs[-3:]] == ["augmentation 1", "augmentation 2", "augmentation 3"]
+    assert not any(x.step.startswith("augmentation") for x in recs[:-3])
+
+
+def test_an_update_whose_increment_fails_is_retried_with_half_of_it():
+    toy = _Toy(initial_increment=0.05)
+    aug = _Augmented(3 * len(toy.model.nodes), excess=2.0, fail_full_update=True)
+    msgs = []
+    solver = NewtonSolver(toy.model, SolverOptions(), contributions=[aug])
+    r = find_tmf(toy, solver, target=1.0, rel_tol=0.01, tmf0=0.5, augment=[aug], log=msgs.append)
+    assert r.converged, r.message
+    assert aug.relaxation == 0.5 and aug.excess <= 1.0
+    assert any("retried with 0.5 of the update" in m for m in msgs), msgs

@@ -465,6 +465,10 @@ class NodeToSurface:
         #: law's ``augmented`` switches them on from the start, a caller may switch them on later
         #: (the push-off search at its landed state: footfe.model.targeting.find_tmf)
         self.augment = bool(getattr(self.law, "augmented", False))
+        #: fraction of the Uzawa update taken (1: the multiplier becomes the pressure); a caller
+        #: halves it when an update's increment fails
+        self.relaxation = 1.0
+        self.excess_conv = 0.0
         self._start_tri, self._start_bary = self.anchor_tri.copy(), self.anchor_bary.copy()
         self._status_check = self.status_conv.copy()
         self._n_aug = 0
@@ -692,6 +696,7 @@ class NodeToSurface:
         _, _, st, _ = self._evaluate(u, False)
         self.state = st
         last = self._last
+        self.excess_conv = self._excess(last)
         self.lam_conv = self.lam.copy()
         status = last["status"]
         if self.friction is not None:
@@ -735,12 +740,13 @@ class NodeToSurface:
         last = self._last
         p, status = last["p"], last["status"]
         if self.augment:
-            worst = self.max_excess()
+            worst = self._excess(last)
             if worst > 1.0 and self._n_aug < self.law.max_augmentations:
                 closed = status > 0
                 self._n_aug += 1
                 k = self.k_pen if isinstance(self.law, Hard) else None
-                self.lam = np.where(closed, self.law.multiplier(last["h"], self.t_c, self.lam, k=k), 0.0)
+                full = np.where(closed, self.law.multiplier(last["h"], self.t_c, self.lam, k=k), 0.0)
+                self.lam = self.lam + self.relaxation * (full - self.lam)
                 return f"contact pair {self.pair.name!r}: augmented-Lagrangian update {self._n_aug} (penetration {worst:.2g} x tolerance)"
         # CalculiX's rule (checkconvergence: the contact set must be stable): a point that opened or
         # closed refuses convergence; one that only changed between stick and slip does not, the
@@ -750,13 +756,15 @@ class NodeToSurface:
             return f"contact pair {self.pair.name!r}: {changed} contact point(s) opened or closed in the last iteration"
         return None
 
-    def max_excess(self) -> float:
-        """The last evaluation's largest penetration past the law's tolerance, as a multiple of it
-        (> 1: an augmentation would follow); 0 for a law without one."""
-        if self._last is None or not hasattr(self.law, "excess") or not len(self._last["p"]):
+    def _excess(self, last) -> float:
+        if last is None or not hasattr(self.law, "excess") or not len(last["p"]):
             return 0.0
-        closed = self._last["status"] > 0
-        return float(np.where(closed, self.law.excess(self._last["h"], self.L), 0.0).max())
+        return float(np.where(last["status"] > 0, self.law.excess(last["h"], self.L), 0.0).max())
+
+    def max_excess(self) -> float:
+        """The last accepted increment's largest penetration past the law's tolerance, as a
+        multiple of it (> 1: an augmentation would follow); 0 for a law without one."""
+        return self.excess_conv
 
     # --------------------------------------------------------------------------- constraints
     def coupled_bodies(self, model: Model) -> list[set[int]]:
@@ -867,6 +875,15 @@ class TwoPass:
 
     def max_excess(self) -> float:
         return max(c.max_excess() for c in self.passes)
+
+    @property
+    def relaxation(self) -> float:
+        return self.passes[0].relaxation
+
+    @relaxation.setter
+    def relaxation(self, w: float) -> None:
+        for c in self.passes:
+            c.relaxation = w
 
     def coupled_bodies(self, model: Model) -> list[set[int]]:
         return [g for c in self.passes for g in c.coupled_bodies(model)]

@@ -162,28 +162,35 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
 
 
 def _settle(fm, solver, tmf, muscle_scale, augment, n, log, progress, checkpoint) -> str | None:
-    """Augmented-Lagrangian updates at a fixed TMF: a step of ``n`` increments of no load change,
-    each converged increment updating the multipliers once (the contact refuses its converged
-    iterate and Newton re-converges), ended as soon as no contribution exceeds its tolerance.
-    None when it converged, else the failure's message."""
+    """Augmented-Lagrangian updates at a fixed TMF: up to ``n`` one-increment steps of no load
+    change, each updating the multipliers once (the contact refuses its converged iterate and
+    Newton re-converges), until no contribution exceeds its tolerance. An update whose increment
+    fails is retried with half the update (the solver keeps the last converged state, the
+    contacts their multipliers there), down to 1/8. None when it converged, else the failure's
+    message."""
     for c in augment:
         c.augment = True
-    if max(c.max_excess() for c in augment) <= 1.0:
-        return None
-    step = fm.step("augmentation", tmf, muscle_scale)
-    step = replace(step, incrementation=replace(step.incrementation, initial=1.0 / n, maximum=1.0 / n,
-                                                minimum=min(step.incrementation.minimum, 1.0 / n)))
-
-    def monitor(t, rf, u):
-        if progress:
-            progress(solver.history[-1], tmf, float(fm.grf(rf)[2]))
-        if checkpoint:
-            checkpoint(u, tmf)
-        return t if max(c.max_excess() for c in augment) <= 1.0 else None
-
-    summ = solver.run_step(step, monitor=monitor)
-    if not summ.converged:
-        return f"the augmented-Lagrangian settling at TMF {tmf:.1f} N did not converge: {summ.message}"
+    w, done = 1.0, 0
+    while done < n and max(c.max_excess() for c in augment) > 1.0:
+        for c in augment:
+            c.relaxation = w
+        step = fm.step(f"augmentation {done + 1}", tmf, muscle_scale)
+        # one increment, no cutback: a cut-back increment would repeat the same update
+        step = replace(step, incrementation=replace(step.incrementation, initial=1.0, maximum=1.0, minimum=1.0))
+        summ = solver.run_step(step)
+        if summ.converged:
+            done += 1
+            rf = solver.reactions()
+            if progress:
+                progress(solver.history[-1], tmf, float(fm.grf(rf)[2]))
+            if checkpoint:
+                checkpoint(solver.u, tmf)
+        elif w > 0.125:
+            w *= 0.5
+            if log:
+                log(f"augmentation {done + 1} did not converge ({summ.message}); retried with {w:g} of the update")
+        else:
+            return f"the augmented-Lagrangian settling at TMF {tmf:.1f} N did not converge: {summ.message}"
     return None
 
 
