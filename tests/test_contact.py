@@ -565,3 +565,16 @@ def test_augmented_bone_stop_meets_its_penetration_tolerance_at_the_same_load(ro
 def test_augmented_stop_needs_a_stop():
     with pytest.raises(ModelError, match="stop_stiffness"):
         ElasticFoundation(1.01, augmented=True)
+
+
+@pytest.mark.parametrize("law", [ElasticFoundation(1.01), ElasticFoundation(2.16, 0.8),
+                                 ElasticFoundation(2.16, stop_stiffness=3000.0, smoothing=0.1, stop_smoothing=0.02,
+                                                   augmented=True, penetration_tol=0.15)])
+def test_foundation_law_survives_the_deck_round_trip(tmp_path, law):
+    """The joint law's stop, roundings and augmentation are written to footfe's FOUNDATION data
+    line and read back (a deck that dropped the bone stop would solve another model)."""
+    from footfe.contact.verification import joint_model
+    from footfe.model.inp import read_inp, write_inp
+
+    write_inp(joint_model(law=law), tmp_path / "j.inp")
+    assert read_inp(tmp_path / "j.inp").contact_pairs[0].interaction.normal == law

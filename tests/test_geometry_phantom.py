@@ -139,3 +139,25 @@ def test_ct_values(ph):
     assert np.median(ph.ct[bone]) > 300
     assert abs(np.median(ph.ct[ph.labels == L.SOFT_TISSUE]) - 30) < 20
     assert np.median(ph.ct[ph.labels == 0]) < -900
+
+
+def test_smooth_difference_rounds_the_rim_and_leaves_faces_alone():
+    """A box with a sphere cut from its top face: the smooth difference (k = 2 mm) removes
+    material only within ~k of the rim where the cut meets the face, never adds any, and the
+    solid is the plain difference's away from it (the phantom's plafond rims, PLAFOND_RIM)."""
+    import numpy as np
+
+    from footfe.geometry.sdf import Difference, RoundBox, Sphere
+
+    base, cut = RoundBox((0.0, 0.0, 0.0), (10.0, 10.0, 5.0), 0.0), Sphere((0.0, 0.0, 5.0), 4.0)
+    sharp, round_ = Difference(base, cut), Difference(base, cut, k=2.0)
+    g = np.linspace(-9.0, 9.0, 37)
+    x, y, z = np.meshgrid(g, g, np.linspace(-4.5, 4.5, 19), indexing="ij")
+    d0, d1 = sharp.sdf(x, y, z), round_.sdf(x, y, z)
+    assert (d1 >= d0 - 1e-6).all()  # material only removed
+    rim = np.abs(np.hypot(x, y) - 4.0) + np.abs(z - 5.0)  # L1 distance to the rim circle (r = 4, z = 5)
+    far = rim > 4.0
+    assert ((d1[far] < 0) == (d0[far] < 0)).all()
+    assert ((d1 >= 0) & (d0 < 0)).sum() > 0  # but some material near the rim is gone
+    # at the rim itself the plain field is 0 (on the surface); rounded, the point is outside by k / 4
+    assert float(round_.sdf(np.array([4.0]), np.array([0.0]), np.array([5.0]))[0]) == pytest.approx(0.5, abs=1e-6)

@@ -60,6 +60,11 @@ class PhantomError(FootFEError, ValueError):
     """Phantom parameters are out of their plausible range."""
 
 
+#: blend radius (mm) of the plafond's rims, where the mortise cut meets the distal tibia: a sharp
+#: rim pressed the talus through a row of nodes (the push-off's worst bone overlap)
+PLAFOND_RIM = 3.0
+
+
 @dataclass(frozen=True)
 class PhantomParams:
     """Parameters of the built-in phantom (lengths in mm, angles in degrees).
@@ -306,7 +311,7 @@ def _ray_bones(p: PhantomParams) -> tuple[dict[str, Primitive], dict]:
         RoundCone(tuple(plafond + np.array([0, 0, 4 * s])), (tb[0] - 2 * s, tb[1] + 2 * s, z_cut + 10), 17 * s, 12.5 * s),
         # medial malleolus: its tip ~8 mm above the sustentaculum tali (the deltoid ligament spans it)
         Ellipsoid((tb[0] + 2 * s, tb[1] + 17.5 * s, dome_top - 4 * s), (9 * s, 5.5 * s, 13 * s)),
-    ], k=4 * s), trochlea)
+    ], k=4 * s), trochlea, k=PLAFOND_RIM * s)
     # lateral malleolus: beside the talus, its tip clear of the calcaneus (no bone-bone contact there)
     lat = np.array([tb[0] - 5 * s, tb[1] - 21.0 * s, dome_top - 7 * s])
     bones["fibula"] = Union([

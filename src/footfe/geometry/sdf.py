@@ -207,12 +207,16 @@ class Intersection(Primitive):
 
 @dataclass
 class Difference(Primitive):
-    """``base`` with ``cut`` removed: ``max(base, -cut)``."""
+    """``base`` with ``cut`` removed: ``max(base, -cut)``; with ``k`` > 0 the smooth maximum,
+    which rounds the rims where the cut meets the base's surface (radius ~``k`` mm)."""
 
     base: Primitive
     cut: Primitive
+    k: float = 0.0
 
     def sdf(self, x, y, z):
+        if self.k > 0:
+            return -smooth_union(-self.base.sdf(x, y, z), self.cut.sdf(x, y, z), self.k)
         return np.maximum(self.base.sdf(x, y, z), -self.cut.sdf(x, y, z))
 
     def bounds(self):

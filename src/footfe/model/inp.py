@@ -651,8 +651,14 @@ def _normal_law(opts: dict, data: list[float], where: str):
             if len(data) < 2:
                 raise InpError(f"{where}: PRESSURE-OVERCLOSURE=EXPONENTIAL needs 'c0, p0'")
             return Exponential(data[0], data[1])
-        if kind == "FOUNDATION":  # footfe extension: E_c[, t_c] (t_c blank = each node's initial gap)
-            return ElasticFoundation(data[0] if data else 1.01, data[1] if len(data) > 1 and data[1] > 0 else None)
+        if kind == "FOUNDATION":
+            # footfe extension: E_c[, t_c[, stop, rounding, stop rounding, augmented, penetration tol]]
+            # (t_c 0 or blank = each node's initial gap; stop 0 = none; stop rounding < 0 = the rounding)
+            d = list(data) + [None] * (7 - len(data))
+            return ElasticFoundation(d[0] if d[0] is not None else 1.01, d[1] if d[1] else None,
+                                     stop_stiffness=d[2] or None, smoothing=d[3] or 0.0,
+                                     stop_smoothing=None if d[4] is None or d[4] < 0 else d[4],
+                                     augmented=bool(d[5]), penetration_tol=d[6] if d[6] else 0.1)
     except ModelError as exc:
         raise InpError(f"{where}: {exc}") from exc
     raise InpError(f"{where}: PRESSURE-OVERCLOSURE={kind} is not supported (HARD, LINEAR, TABULAR, EXPONENTIAL, FOUNDATION)")
@@ -782,7 +788,8 @@ def contact_lines(model: Model, dialect: str = "abaqus") -> list[str]:
                             "*SURFACE BEHAVIOR, PRESSURE-OVERCLOSURE=TABULAR", f"0, {-t:.12g}", f"{law.modulus:.12g}, 0"]
                 else:
                     out += ["*SURFACE BEHAVIOR, PRESSURE-OVERCLOSURE=FOUNDATION",
-                            f"{law.modulus:.12g}" + (f", {law.thickness:.12g}" if law.thickness else "")]
+                            f"{law.modulus:.12g}, {law.thickness or 0:.12g}, {law.stop_stiffness or 0:.12g}, {law.smoothing:.12g}, "
+                            f"{-1 if law.stop_smoothing is None else law.stop_smoothing:.12g}, {int(law.augmented)}, {law.penetration_tol:.12g}"]
             if inter.friction is not None:
                 fr = inter.friction
                 kt = fr.stick_slope
