@@ -205,13 +205,13 @@ class _Augmented:
     update (a refusal of a converged iterate while ``augment`` is on) divides by 3, taking effect
     when the increment is accepted (as NodeToSurface.max_excess)."""
 
-    def __init__(self, n_dof, excess=20.0, fail_full_update=False):
+    def __init__(self, n_dof, excess=20.0, fail_full_update=False, fail_always=False):
         self.n_dof, self.excess, self.augment, self.updates = n_dof, excess, False, 0
-        self.relaxation, self.fail, self._pending = 1.0, fail_full_update, None
+        self.relaxation, self.fail, self.fail_always, self._pending = 1.0, fail_full_update, fail_always, None
 
     def evaluate(self, u, tangent=True):
         f = np.zeros(self.n_dof)
-        if self.fail and self._pending is not None and self.relaxation == 1.0:
+        if self._pending is not None and ((self.fail and self.relaxation == 1.0) or self.fail_always):
             f[-3:] = 1e6  # a full update this model cannot take: it turns the block inside out
         return f, None, True
 
@@ -261,3 +261,17 @@ def test_an_update_whose_increment_fails_is_retried_with_half_of_it():
     assert r.converged, r.message
     assert aug.relaxation == 0.5 and aug.excess <= 1.0
     assert any("retried with 0.5 of the update" in m for m in msgs), msgs
+
+
+def test_a_settling_that_cannot_converge_keeps_the_landed_state_and_says_so():
+    """Past 1/8 of an update the settling stops: the case keeps its last converged state (on the
+    target), the multipliers frozen, and its message says the tolerance is not met."""
+    toy = _Toy(initial_increment=0.05)
+    aug = _Augmented(3 * len(toy.model.nodes), excess=2.0, fail_always=True)
+    msgs = []
+    solver = NewtonSolver(toy.model, SolverOptions(), contributions=[aug])
+    r = find_tmf(toy, solver, target=1.0, rel_tol=0.01, tmf0=0.5, augment=[aug], log=msgs.append)
+    assert r.converged and abs(r.grf[2] - 1.0) <= 0.01
+    assert "tolerance is not met" in r.message and "2.00 x the tolerance" in r.message, r.message
+    assert aug.augment is False and aug.updates == 0
+    assert sum("retried with" in m for m in msgs) == 3  # 1/2, 1/4, 1/8

@@ -76,6 +76,7 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
         # (an initial increment of 1e-17 refused).
         tmf = now * target / hist[0][1] if hist[0][1] > 0.01 * target else max(THESIS_TMF * 0.5, 2.0 * now)
     points = list(hist)  # (TMF, GRF_z) at every converged increment
+    warning = ""  # a settling that could not meet its tolerance
     carried = None  # size (N of TMF) of the increments the last trial ended on
     for k in range(1, max_trials + 1):
         start = hist[-1][0]
@@ -133,19 +134,24 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
         if log:
             log(f"TMF trial {k}: TMF = {reached:.1f} N -> vertical GRF = {grf[2]:.1f} N (target {target:.1f} N)")
         if abs(grf[2] - target) <= rel_tol * target and augment:
-            settled = _settle(fm, solver, reached, muscle_scale, augment, settle_increments, log, progress, checkpoint)
-            if settled is not None:
-                return TargetingResult(reached, fm.grf(solver.reactions()), False, hist[1:], settled)
-            grf = fm.grf(solver.reactions())
-            hist.append((reached, float(grf[2])))
-            points.append(hist[-1])
-            if on_trial:
-                on_trial(reached, grf)
-            if log:
-                log(f"settled: TMF = {reached:.1f} N -> vertical GRF = {grf[2]:.1f} N, the worst penetration "
-                    f"{max(c.max_excess() for c in augment):.2f} x its tolerance")
+            updates, unmet = _settle(fm, solver, reached, muscle_scale, augment, settle_increments, log, progress, checkpoint)
+            worst = max(c.max_excess() for c in augment)
+            if unmet is not None:
+                warning, augment = unmet, None
+            if updates:
+                grf = fm.grf(solver.reactions())
+                hist.append((reached, float(grf[2])))
+                points.append(hist[-1])
+                if on_trial:
+                    on_trial(reached, grf)
+            if log and (updates or unmet):
+                log(unmet or f"settled: {updates} update(s), TMF = {reached:.1f} N -> vertical GRF = {grf[2]:.1f} N, "
+                              f"the worst penetration {worst:.2f} x its tolerance")
         if abs(grf[2] - target) <= rel_tol * target:
-            return TargetingResult(reached, grf, True, hist[1:], f"GRF within {rel_tol:.1%} after {k} trial(s)")
+            if augment and max(c.max_excess() for c in augment) > 1.0:
+                warning = (f"the bone-penetration tolerance is not met after {settle_increments} updates: the worst "
+                           f"penetration is {max(c.max_excess() for c in augment):.2f} x the tolerance")
+            return TargetingResult(reached, grf, True, hist[1:], f"GRF within {rel_tol:.1%} after {k} trial(s)" + (f"; {warning}" if warning else ""))
         (t0, g0), (t1, g1) = points[-2], points[-1]
         if g1 <= 0:
             nxt = 2.0 * t1  # the forefoot has not reached the pad yet
@@ -161,13 +167,14 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
                            f"GRF target not reached within {max_trials} trials (last {grf[2]:.1f} N)")
 
 
-def _settle(fm, solver, tmf, muscle_scale, augment, n, log, progress, checkpoint) -> str | None:
+def _settle(fm, solver, tmf, muscle_scale, augment, n, log, progress, checkpoint) -> tuple[int, str | None]:
     """Augmented-Lagrangian updates at a fixed TMF: up to ``n`` one-increment steps of no load
     change, each updating the multipliers once (the contact refuses its converged iterate and
     Newton re-converges), until no contribution exceeds its tolerance. An update whose increment
     fails is retried with half the update (the solver keeps the last converged state, the
-    contacts their multipliers there), down to 1/8. None when it converged, else the failure's
-    message."""
+    contacts their multipliers there), down to 1/8; past that the updates stop, the multipliers
+    frozen where they are. Returns the updates made and None when the tolerance was met, else
+    what was not."""
     for c in augment:
         c.augment = True
     w, done = 1.0, 0
@@ -190,8 +197,15 @@ def _settle(fm, solver, tmf, muscle_scale, augment, n, log, progress, checkpoint
             if log:
                 log(f"augmentation {done + 1} did not converge ({summ.message}); retried with {w:g} of the update")
         else:
-            return f"the augmented-Lagrangian settling at TMF {tmf:.1f} N did not converge: {summ.message}"
-    return None
+            # the state is the last converged one (an equilibrium at this TMF with the multipliers
+            # so far): the case goes on from it, the multipliers frozen, and says so
+            for c in augment:
+                c.augment = False
+            worst = max(c.max_excess() for c in augment)
+            return done, (f"the bone-penetration tolerance is not met: the augmented-Lagrangian update {done + 1} at TMF "
+                          f"{tmf:.1f} N did not converge even at 1/8 ({summ.message}); the worst penetration is {worst:.2f} x "
+                          "the tolerance, its multipliers frozen there")
+    return done, None
 
 
 def _landing(points: list[tuple[float, float]], target: float) -> float | None:
