@@ -208,6 +208,7 @@ class _Augmented:
     def __init__(self, n_dof, excess=20.0, fail_full_update=False, fail_always=False):
         self.n_dof, self.excess, self.augment, self.updates = n_dof, excess, False, 0
         self.relaxation, self.fail, self.fail_always, self._pending = 1.0, fail_full_update, fail_always, None
+        self.force_augment = False
 
     def evaluate(self, u, tangent=True):
         f = np.zeros(self.n_dof)
@@ -222,7 +223,7 @@ class _Augmented:
         self._pending = None
 
     def check_iteration(self):
-        if self.augment and self.excess > 1.0 and self._pending is None:
+        if self.augment and (self.excess > 1.0 or self.force_augment) and self._pending is None:
             self._pending = self.excess / 3.0
             return "augmented-Lagrangian update"
         return None
@@ -275,3 +276,16 @@ def test_a_settling_that_cannot_converge_keeps_the_landed_state_and_says_so():
     assert "tolerance is not met" in r.message and "2.00 x the tolerance" in r.message, r.message
     assert aug.augment is False and aug.updates == 0
     assert sum("retried with" in m for m in msgs) == 3  # 1/2, 1/4, 1/8
+
+
+def test_an_overlap_over_the_tolerance_earns_updates_the_contact_points_do_not_ask_for():
+    """The contact points within their tolerance (excess 0.9) but the bodies' own overlap measure
+    over it (1.8, then 0.6 after each update's division by 3): one forced update, then done."""
+    toy = _Toy(initial_increment=0.05)
+    aug = _Augmented(3 * len(toy.model.nodes), excess=0.9)
+    solver = NewtonSolver(toy.model, SolverOptions(), contributions=[aug])
+    r = find_tmf(toy, solver, target=1.0, rel_tol=0.01, tmf0=0.5, augment=[aug],
+                 overlap_excess=lambda u: 2.0 * aug.excess)
+    assert r.converged, r.message
+    assert aug.updates == 1 and aug.force_augment is False
+    assert 2.0 * aug.excess <= 1.0

@@ -399,7 +399,9 @@ def run(cfg: Config, out: Path | None = None, resume: bool = False, overwrite: b
                           log=lambda m, name=case.name: log(f"  [{name}] {m}"), on_trial=record_trial, progress=progress,
                           checkpoint=lambda u, tmf, f=state_file: np.savez(f, u=u, tmf=tmf),
                           max_increment=cfg.solver.max_increment or MAX_INCREMENT[cfg.resolution],
-                          augment=joint_contacts(solver) if cfg.materials.bone_penetration_tol is not None else None)
+                          augment=joint_contacts(solver) if cfg.materials.bone_penetration_tol is not None else None,
+                          overlap_excess=(lambda u: max(v["max_overlap_mm"] for v in _bone_overlap(fm.model, u.reshape(-1, 3)).values())
+                                          / cfg.materials.bone_penetration_tol) if cfg.materials.bone_penetration_tol is not None else None)
         wall = time.perf_counter() - t0
         sol = solver.solution()
         sol.converged = sol.converged and result.converged

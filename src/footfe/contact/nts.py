@@ -469,6 +469,9 @@ class NodeToSurface:
         #: halves it when an update's increment fails
         self.relaxation = 1.0
         self.excess_conv = 0.0
+        #: update even within the tolerance (any penetration): a caller whose own measure of the
+        #: overlap is still over it asks for one more round
+        self.force_augment = False
         self._start_tri, self._start_bary = self.anchor_tri.copy(), self.anchor_bary.copy()
         self._status_check = self.status_conv.copy()
         self._n_aug = 0
@@ -741,7 +744,7 @@ class NodeToSurface:
         p, status = last["p"], last["status"]
         if self.augment:
             worst = self._excess(last)
-            if worst > 1.0 and self._n_aug < self.law.max_augmentations:
+            if (worst > 1.0 or (self.force_augment and worst > 0.0)) and self._n_aug < self.law.max_augmentations:
                 closed = status > 0
                 self._n_aug += 1
                 k = self.k_pen if isinstance(self.law, Hard) else None
@@ -875,6 +878,15 @@ class TwoPass:
 
     def max_excess(self) -> float:
         return max(c.max_excess() for c in self.passes)
+
+    @property
+    def force_augment(self) -> bool:
+        return self.passes[0].force_augment
+
+    @force_augment.setter
+    def force_augment(self, on: bool) -> None:
+        for c in self.passes:
+            c.force_augment = on
 
     @property
     def relaxation(self) -> float:

@@ -36,7 +36,7 @@ class TargetingResult:
 def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, muscle_scale=None,
              tmf0: float | None = None, max_trials: int = 8, log=None, on_trial=None, reach: float = 10.0,
              progress=None, checkpoint=None, max_increment: float | None = None, augment=None,
-             settle_increments: int = 8) -> TargetingResult:
+             settle_increments: int = 8, overlap_excess=None) -> TargetingResult:
     """Drive ``solver`` (a NewtonSolver on ``fm.model``) through TMF trials until |GRF_z - target| <= rel_tol * target.
 
     ``tmf0``: the first guess (default half the thesis TMF); the first trial's step runs towards
@@ -53,7 +53,10 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
     update each) settles the multipliers; its GRF is checked again, and the search goes on (with
     the updates on) while it is off the target. Landing with the plain penalty and settling once
     costs a few iterations an update; updating in every increment of the search cost 10-16
-    iterations an increment instead of 6-9 (coarse push-off, session 17)."""
+    iterations an increment instead of 6-9 (coarse push-off, session 17). ``overlap_excess(u)``:
+    an independent measure of the remaining overlap as a multiple of the tolerance (the bodies'
+    overlap, which sees what the contact points' own gaps miss at rims): while it is over 1 the
+    settling makes one more update even where every contact point is within its tolerance."""
     from footfe.anatomy.atlas import THESIS_TMF
 
     tmf = float(tmf0 if tmf0 is not None else THESIS_TMF * 0.5)
@@ -134,7 +137,8 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
         if log:
             log(f"TMF trial {k}: TMF = {reached:.1f} N -> vertical GRF = {grf[2]:.1f} N (target {target:.1f} N)")
         if abs(grf[2] - target) <= rel_tol * target and augment:
-            updates, unmet = _settle(fm, solver, reached, muscle_scale, augment, settle_increments, log, progress, checkpoint)
+            updates, unmet = _settle(fm, solver, reached, muscle_scale, augment, settle_increments, log, progress, checkpoint,
+                                     overlap_excess)
             worst = max(c.max_excess() for c in augment)
             if unmet is not None:
                 warning, augment = unmet, None
@@ -167,7 +171,7 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
                            f"GRF target not reached within {max_trials} trials (last {grf[2]:.1f} N)")
 
 
-def _settle(fm, solver, tmf, muscle_scale, augment, n, log, progress, checkpoint) -> tuple[int, str | None]:
+def _settle(fm, solver, tmf, muscle_scale, augment, n, log, progress, checkpoint, overlap_excess=None) -> tuple[int, str | None]:
     """Augmented-Lagrangian updates at a fixed TMF: up to ``n`` one-increment steps of no load
     change, each updating the multipliers once (the contact refuses its converged iterate and
     Newton re-converges), until no contribution exceeds its tolerance. An update whose increment
@@ -178,13 +182,19 @@ def _settle(fm, solver, tmf, muscle_scale, augment, n, log, progress, checkpoint
     for c in augment:
         c.augment = True
     w, done = 1.0, 0
-    while done < n and max(c.max_excess() for c in augment) > 1.0:
+    while done < n:
+        contact = max(c.max_excess() for c in augment)
+        overlap = overlap_excess(solver.u) if overlap_excess is not None and contact <= 1.0 else 0.0
+        if contact <= 1.0 and overlap <= 1.0:
+            break
         for c in augment:
-            c.relaxation = w
+            c.relaxation, c.force_augment = w, contact <= 1.0
         step = fm.step(f"augmentation {done + 1}", tmf, muscle_scale)
         # one increment, no cutback: a cut-back increment would repeat the same update
         step = replace(step, incrementation=replace(step.incrementation, initial=1.0, maximum=1.0, minimum=1.0))
         summ = solver.run_step(step)
+        for c in augment:
+            c.force_augment = False
         if summ.converged:
             done += 1
             rf = solver.reactions()
