@@ -133,7 +133,7 @@ def test_resume_skips_finished_cases_and_existing_folder_is_protected(run_dir):
 # ---------------------------------------------------------------------------------------------
 # The plausibility checks of issue 5 on the coarse phantom's push-off itself, both cases at the
 # thesis's 623.1 N: `footfe run examples/thesis_cases.yaml` (the no-argument run's baseline plus
-# the toe flexors off; about 4.5 minutes on a 2-core machine).
+# the toe flexors off; about 9.5 minutes on a 2-core machine with the augmented two-pass joints).
 
 TARGET = 623.1
 
@@ -203,15 +203,12 @@ def test_pushoff_loads_the_forefoot_with_physiological_pressures(pushoff_dir):
     assert abs(_case(pushoff_dir, "baseline")["metatarsal2_angle_deg"]["loaded"] - 25.0) < 5.0
 
 
-@pytest.mark.xfail(strict=True, reason="issue 5: the ankle's force, ~30 deg behind the dome's top, gathers on the "
-                   "plafond's posterior rim: the talus 0.67 mm into the tibia at 675 MPa on the 1000 MPa/mm bone stop; "
-                   "proximal rims 0.36-0.60 mm into their distal partners (naviculocuneiform 1, TMT1, TMT5), unseen by "
-                   "one-pass contact")
 def test_pushoff_bones_do_not_interpenetrate(pushoff_dir):
     """No articular contact closes more than 0.2 mm past bone-on-bone (COPEN < 0: the cartilage
     layer squeezed out and the bones overlapping), a fifth of the phantom's 1.1 mm joint space; and
     no bone's surface lies more than 0.2 mm inside its partner's (either way round: the contact's
-    COPEN sees only its slave's nodes)."""
+    COPEN sees only its slave's nodes). The augmentation's tolerance is 0.15 mm; session 17's fresh
+    runs ended at 0.08-0.14 mm (with the penalty alone: 0.49 mm)."""
     for name in ("baseline", "toe_flexors_off"):
         s = _case(pushoff_dir, name)
         worst = {p["pair"]: p["max_penetration_mm"] for p in s["contact_pairs"] if p["pair"] != "FOOT_PAD"}
