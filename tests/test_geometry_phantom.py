@@ -144,7 +144,7 @@ def test_ct_values(ph):
 def test_smooth_difference_rounds_the_rim_and_leaves_faces_alone():
     """A box with a sphere cut from its top face: the smooth difference (k = 2 mm) removes
     material only within ~k of the rim where the cut meets the face, never adds any, and the
-    solid is the plain difference's away from it (the phantom's plafond rims, PLAFOND_RIM)."""
+    solid is the plain difference's away from it (the phantom's plafond rims, PhantomParams.plafond_rim)."""
     import numpy as np
 
     from footfe.geometry.sdf import Difference, RoundBox, Sphere

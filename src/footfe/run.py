@@ -70,7 +70,7 @@ def phantom_params(cfg: Config):
     return PhantomParams(foot_length=ph.foot_length, side=ph.side,
                          heel_pad=17.0 * ph.plantar_tissue_scale, forefoot_pad=15.0 * ph.plantar_tissue_scale,
                          calcaneal_pitch=float(np.clip(20.0 * ph.arch_scale, 5, 35)),
-                         mt1_declination=float(np.clip(25.0 * ph.arch_scale, 10, 35)))
+                         mt1_declination=float(np.clip(25.0 * ph.arch_scale, 10, 35)), plafond_rim=ph.plafond_rim)
 
 
 def sha256_of(path: str | Path | None) -> str | None:

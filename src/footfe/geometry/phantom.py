@@ -60,11 +60,6 @@ class PhantomError(FootFEError, ValueError):
     """Phantom parameters are out of their plausible range."""
 
 
-#: blend radius (mm) of the plafond's rims, where the mortise cut meets the distal tibia: a sharp
-#: rim pressed the talus through a row of nodes (the push-off's worst bone overlap)
-PLAFOND_RIM = 3.0
-
-
 @dataclass(frozen=True)
 class PhantomParams:
     """Parameters of the built-in phantom (lengths in mm, angles in degrees).
@@ -74,6 +69,9 @@ class PhantomParams:
     mt1_declination: angle of the first metatarsal axis to the ground (lesser rays decrease from it).
     heel_pad, forefoot_pad: plantar soft-tissue thickness under the calcaneus / MTH2.
     joint_gap: separation of articulating bone surfaces.
+    plafond_rim: blend radius of the plafond's rims, where the mortise cut meets the distal tibia
+    (0 = sharp). The augmented two-pass joints need ~3 mm: at a sharp rim their first update
+    inverted a talar element under the posterior-medial rim (examples/penetration_free.yaml).
     leg_cut_above_ankle: height of the proximal cut above the talar dome.
     side: "right" or "left" (left = mirror image in y).
     voxel_mm: voxel edge (isotropic).
@@ -86,6 +84,7 @@ class PhantomParams:
     heel_pad: float = 17.0
     forefoot_pad: float = 15.0
     joint_gap: float = 1.1
+    plafond_rim: float = 0.0
     leg_cut_above_ankle: float = 90.0
     side: str = "right"
     voxel_mm: float = 0.5
@@ -100,6 +99,7 @@ class PhantomParams:
             (8 <= self.heel_pad <= 30, "heel_pad must be 8-30 mm"),
             (6 <= self.forefoot_pad <= 25, "forefoot_pad must be 6-25 mm"),
             (0.5 <= self.joint_gap <= 3.0, "joint_gap must be 0.5-3 mm"),
+            (0.0 <= self.plafond_rim <= 6.0, "plafond_rim must be 0-6 mm"),
             (40 <= self.leg_cut_above_ankle <= 200, "leg_cut_above_ankle must be 40-200 mm"),
             (self.side in ("right", "left"), "side must be 'right' or 'left'"),
             (0.2 <= self.voxel_mm <= 2.0, "voxel_mm must be 0.2-2 mm"),
@@ -311,7 +311,7 @@ def _ray_bones(p: PhantomParams) -> tuple[dict[str, Primitive], dict]:
         RoundCone(tuple(plafond + np.array([0, 0, 4 * s])), (tb[0] - 2 * s, tb[1] + 2 * s, z_cut + 10), 17 * s, 12.5 * s),
         # medial malleolus: its tip ~8 mm above the sustentaculum tali (the deltoid ligament spans it)
         Ellipsoid((tb[0] + 2 * s, tb[1] + 17.5 * s, dome_top - 4 * s), (9 * s, 5.5 * s, 13 * s)),
-    ], k=4 * s), trochlea, k=PLAFOND_RIM * s)
+    ], k=4 * s), trochlea, k=p.plafond_rim * s)
     # lateral malleolus: beside the talus, its tip clear of the calcaneus (no bone-bone contact there)
     lat = np.array([tb[0] - 5 * s, tb[1] - 21.0 * s, dome_top - 7 * s])
     bones["fibula"] = Union([
