@@ -578,3 +578,16 @@ def test_foundation_law_survives_the_deck_round_trip(tmp_path, law):
 
     write_inp(joint_model(law=law), tmp_path / "j.inp")
     assert read_inp(tmp_path / "j.inp").contact_pairs[0].interaction.normal == law
+
+
+def test_two_pass_augmentation_switches_reach_both_passes():
+    import dataclasses
+
+    from footfe.contact.nts import TwoPass
+    from footfe.contact.verification import joint_model
+
+    m = joint_model(law=ElasticFoundation(1.01, stop_stiffness=100.0))
+    two = TwoPass(m, dataclasses.replace(m.contact_pairs[0], two_pass=True))
+    assert not two.augment and two.relaxation == 1.0
+    two.augment, two.force_augment, two.relaxation = True, True, 0.25
+    assert all(c.augment and c.force_augment and c.relaxation == 0.25 for c in two.passes)

@@ -817,6 +817,16 @@ class NodeToSurface:
         return [sb | mb] if mb else [sb | {GROUND}]
 
 
+def _on_both_passes(name: str) -> property:
+    """A TwoPass attribute that reads its first pass's and sets both passes'."""
+
+    def set_(self, value) -> None:
+        for c in self.passes:
+            setattr(c, name, value)
+
+    return property(lambda self: getattr(self.passes[0], name), set_)
+
+
 class TwoPass:
     """Balanced two-pass contact of a ContactPair with ``two_pass``: the pair as given and its
     mirror (slave and master swapped), each a NodeToSurface whose contact points carry half their
@@ -867,35 +877,13 @@ class TwoPass:
         refusals = [r for r in (c.check_iteration() for c in self.passes) if r is not None]
         return refusals[0] if refusals else None
 
-    @property
-    def augment(self) -> bool:
-        return all(c.augment for c in self.passes)
-
-    @augment.setter
-    def augment(self, on: bool) -> None:
-        for c in self.passes:
-            c.augment = on
+    # the augmentation's switches, set on both passes together
+    augment = _on_both_passes("augment")
+    force_augment = _on_both_passes("force_augment")
+    relaxation = _on_both_passes("relaxation")
 
     def max_excess(self) -> float:
         return max(c.max_excess() for c in self.passes)
-
-    @property
-    def force_augment(self) -> bool:
-        return self.passes[0].force_augment
-
-    @force_augment.setter
-    def force_augment(self, on: bool) -> None:
-        for c in self.passes:
-            c.force_augment = on
-
-    @property
-    def relaxation(self) -> float:
-        return self.passes[0].relaxation
-
-    @relaxation.setter
-    def relaxation(self, w: float) -> None:
-        for c in self.passes:
-            c.relaxation = w
 
     def coupled_bodies(self, model: Model) -> list[set[int]]:
         return [g for c in self.passes for g in c.coupled_bodies(model)]
