@@ -36,7 +36,7 @@ class TargetingResult:
 def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, muscle_scale=None,
              tmf0: float | None = None, max_trials: int = 8, log=None, on_trial=None, reach: float = 10.0,
              progress=None, checkpoint=None, max_increment: float | None = None, augment=None,
-             settle_increments: int = 8, overlap_excess=None) -> TargetingResult:
+             max_updates: int = 8, overlap_excess=None) -> TargetingResult:
     """Drive ``solver`` (a NewtonSolver on ``fm.model``) through TMF trials until |GRF_z - target| <= rel_tol * target.
 
     ``tmf0``: the first guess (default half the thesis TMF); the first trial's step runs towards
@@ -47,11 +47,11 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
     and ``checkpoint(u, tmf)`` with its state (e.g. to resume from the last converged increment).
     ``max_increment``: the largest increment, N of TMF (None: the step's own maximum).
 
-    ``augment``: contact contributions (``augment`` flag, ``max_excess()``) whose penetration is
-    driven under their law's tolerance at the landed state: their augmented-Lagrangian updates are
-    switched on there, and a step at the same TMF (up to ``settle_increments`` increments, one
-    update each) settles the multipliers; its GRF is checked again, and the search goes on (with
-    the updates on) while it is off the target. Landing with the plain penalty and settling once
+    ``augment``: contact contributions (``augment``, ``force_augment`` and ``relaxation``
+    switches, ``max_excess()``) whose penetration is driven under their law's tolerance at the
+    landed state: their augmented-Lagrangian updates are switched on there, and one-increment steps
+    at the same TMF (up to ``max_updates``, one update each) settle the multipliers; its GRF is
+    checked again, and the search goes on (with the updates on) while it is off the target. Landing with the plain penalty and settling once
     costs a few iterations an update; updating in every increment of the search cost 10-16
     iterations an increment instead of 6-9 (coarse push-off, session 17). ``overlap_excess(u)``:
     an independent measure of the remaining overlap as a multiple of the tolerance (the bodies'
@@ -137,7 +137,7 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
         if log:
             log(f"TMF trial {k}: TMF = {reached:.1f} N -> vertical GRF = {grf[2]:.1f} N (target {target:.1f} N)")
         if abs(grf[2] - target) <= rel_tol * target and augment:
-            updates, unmet = _settle(fm, solver, reached, muscle_scale, augment, settle_increments, log, progress, checkpoint,
+            updates, unmet = _settle(fm, solver, reached, muscle_scale, augment, max_updates, log, progress, checkpoint,
                                      overlap_excess)
             worst = max(c.max_excess() for c in augment)
             if unmet is not None:
@@ -153,7 +153,7 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
                               f"the worst penetration {worst:.2f} x its tolerance")
         if abs(grf[2] - target) <= rel_tol * target:
             if augment and max(c.max_excess() for c in augment) > 1.0:
-                warning = (f"the bone-penetration tolerance is not met after {settle_increments} updates: the worst "
+                warning = (f"the bone-penetration tolerance is not met after {max_updates} updates: the worst "
                            f"penetration is {max(c.max_excess() for c in augment):.2f} x the tolerance")
             return TargetingResult(reached, grf, True, hist[1:], f"GRF within {rel_tol:.1%} after {k} trial(s)" + (f"; {warning}" if warning else ""))
         (t0, g0), (t1, g1) = points[-2], points[-1]
