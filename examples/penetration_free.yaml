@@ -7,7 +7,8 @@
 #   fresh mesh, both cases: 9 min 32 s, 1.69 GB; worst bone overlap 0.139 mm (baseline, TMF 4620.9 N,
 #   145 iterations) and 0.080 mm (toe flexors off, 4932.3 N, 240 iterations).
 #   deterministic mesh, baseline: 4 min 03 s, 143 iterations, worst 0.134 mm.
-#   NOT yet robust: on one of three fresh meshes the toe flexors off stalled at TMF 4668 N (GRF 583 N)
+#   NOT yet robust: on one of three fresh meshings (two gave the same node and tet counts) the
+#   toe flexors off stalled at TMF 4668 N (GRF 583 N)
 #   before any augmentation, soft tissue at the medial midfoot inverting in the second iteration of
 #   every cut-back increment (down to 0.4 N of TMF). The defaults (one-pass, 1000 MPa/mm, no
 #   augmentation, sharp rim) leave the talus 0.67 mm in the tibia but have not stalled.
