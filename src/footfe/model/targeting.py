@@ -51,8 +51,8 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
     switches, ``max_excess()``) whose penetration is driven under their law's tolerance at the
     landed state: their augmented-Lagrangian updates are switched on there, and one-increment steps
     at the same TMF (up to ``max_updates``, one update each) settle the multipliers; its GRF is
-    checked again, and the search goes on (with the updates on) while it is off the target. Landing with the plain penalty and settling once
-    costs a few iterations an update; updating in every increment of the search cost 10-16
+    checked again, and the search goes on (with the updates on) while it is off the target.
+    Landing with the plain penalty and settling once costs a few iterations an update; updating in every increment of the search cost 10-16
     iterations an increment instead of 6-9 (coarse push-off, session 17). ``overlap_excess(u)``:
     an independent measure of the remaining overlap as a multiple of the tolerance (the bodies'
     overlap, which sees what the contact points' own gaps miss at rims): while it is over 1 the
@@ -203,6 +203,8 @@ def _settle(fm, solver, tmf, muscle_scale, augment, n, log, progress, checkpoint
             if checkpoint:
                 checkpoint(solver.u, tmf)
         elif w > 0.125:
+            # kept for the updates after it too (a choice, not measured: a foot that could not take
+            # one full update is taken to be near others it cannot take)
             w *= 0.5
             if log:
                 log(f"augmentation {done + 1} did not converge ({summ.message}); retried with {w:g} of the update")
