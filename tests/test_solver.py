@@ -605,3 +605,41 @@ def test_after_a_cutback_the_line_search_runs_for_line_search_on_cutback_increme
         sol = solve(model, SolverOptions(line_search=False, line_search_on_cutback=lsc, check_constraints=False, growth=1.0))
         assert sol.converged
         assert calls[:len(expected)] == expected, (lsc, calls)
+
+
+def test_a_lurch_along_a_soft_mode_is_limited_to_max_correction_and_converges():
+    """A node held by a soft truss (0.01 N/mm: soft tissue round a bone whose joints have opened)
+    and a stiff stop 1 mm away (1000 N/mm: the joint closing), pulled by 50 N; beyond 1.5 mm the
+    'tissue' inverts. Closed form: 0.01 u + 1000 (u - 1) = 50, u = 1.04999... Newton's first step
+    along the soft truss alone is 5000 mm (250 mm at the smallest increment allowed here), inverted
+    at every halving: unlimited, the step fails. Limited to max_correction = 2 mm, the line search
+    halves what inverts, the node reaches the stop within two iterations and Newton converges."""
+    from footfe.materials.truss import TrussElastic
+    from footfe.model.model import TrussBlock
+    from footfe.solver.assembly import InvertedElementsError
+
+    class StopAndTissue:
+        def evaluate(self, u, tangent=True):
+            x = u[3]
+            if x > 1.5:
+                raise InvertedElementsError(1, "TISSUE")
+            f = np.zeros(6)
+            f[3] = 1000.0 * max(x - 1.0, 0.0)
+            K = None
+            if tangent:
+                import scipy.sparse as sp
+                K = sp.csr_matrix(([1000.0 if x > 1.0 else 0.0], ([3], [3])), shape=(6, 6))
+            return f, K, True
+
+    nodes = np.array([[0.0, 0, 0], [10.0, 0, 0]])
+    truss = TrussBlock("tissue", np.array([[0, 1]]), TrussElastic(1.0), 0.1)
+    bc = Boundary(np.array([0, 0, 0, 1, 1]), np.array([0, 1, 2, 1, 2]), np.zeros(5))
+    step = Step("pull", bc, NodalLoads(np.array([3]), np.array([50.0])), Incrementation(1.0, 1.0, 0.05, 1.0))
+    model = Model(nodes, [], [truss], steps=[step])
+    u_exact = (50.0 + 1000.0) / (1000.0 + 0.01)
+    free = solve(model, SolverOptions(max_correction=None, check_constraints=False), contributions=[StopAndTissue()])
+    assert not free.converged and "inverted" in free.message
+    limited = solve(model, SolverOptions(max_correction=2.0, check_constraints=False, residual_tol=1e-10, displacement_tol=1e-10), contributions=[StopAndTissue()])
+    assert limited.converged
+    assert limited.u[1, 0] == pytest.approx(u_exact, rel=1e-6)
+    assert limited.steps[0].iterations <= 8

@@ -165,6 +165,12 @@ class SolverConfig(_Strict):
         "friction tangent the push-off's increments converge in 3-11, and one that has not by 16 "
         "was cycling (measured: residual 0.3-2 N from iteration 3 to 25)"))
     divergence_checks: int = Field(3, ge=1, description="consecutive residual increases taken as divergence")
+    max_correction: float | None = Field(2.0, gt=0, description=(
+        "mm: a Newton correction moving any DOF further is scaled down to this before the line search; "
+        "null: unlimited. A bone whose joints have just opened is held by soft tissue alone, and the first "
+        "iteration after a converged increment sent the coarse foot's navicular 37 mm (tissue 114 mm), "
+        "inverting tissue at any increment size: the toe-flexors-off case stalled at 1.07 kN of TMF on one "
+        "mesh (session 18); limited to 2 mm it converged there with no cutback"))
     easy_iterations: int = Field(12, ge=1, description="increments converging in at most this many iterations (twice in a row) grow x1.5")
     initial_increment: float | None = Field(None, gt=0, le=1, description=(
         "first increment of each TMF trial, fraction of the step to its guess; null: 0.2 at coarse (238 N of TMF: "

@@ -308,6 +308,7 @@ def solver_options(cfg: Config):
     return SolverOptions(residual_tol=c.residual_tol, displacement_tol=c.displacement_tol,
                          force_norm_tol=c.force_norm_tol, max_iterations=c.max_iterations,
                          divergence_checks=c.divergence_checks, easy_iterations=c.easy_iterations,
+                         max_correction=c.max_correction,
                          backend=c.backend, technique=c.technique, reform_kernel=c.reform_kernel,
                          n_threads=c.threads, stabilize=c.stabilize,
                          stall_increments=c.stall_increments,

@@ -60,6 +60,14 @@ class SolverOptions:
     force_norm_tol: float | None = None
     displacement_tol: float = 1e-2  # ABAQUS C_n^alpha
     max_iterations: int = 16
+    # mm: a Newton correction moving any DOF further than this is scaled down to it before the line
+    # search. At a converged state a bone whose joints have just opened is held by soft tissue
+    # alone (~1 N/mm against bone's 1e4), and the first iteration of the next increment sent the
+    # coarse foot's navicular 37 mm with tissue 114 mm (any increment size: the converged state's
+    # own residual, inside tolerance, was enough), inverting the tissue at every halving down to
+    # 1/16: the toe-flexors-off case stalled. Limited, the bone moves until its joints close again
+    # and Newton goes on from there. None: unlimited (ABAQUS has no such limit)
+    max_correction: float | None = 2.0
     divergence_checks: int = 2  # consecutive residual increases that count as divergence (ABAQUS: 2)
     easy_iterations: int = 5
     growth: float = 1.5
@@ -623,6 +631,10 @@ def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt,
             rec.reason = f"iteration {it}: {exc}"
             return u_conv, False, None
         reform = False
+        if opt.max_correction is not None and len(delta):
+            big = float(np.abs(delta).max())
+            if big > opt.max_correction:
+                delta = delta * (opt.max_correction / big)
         step_u = u.copy()
         try:
             # the first iteration of an increment with prescribed motion starts from a state whose
