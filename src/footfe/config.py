@@ -35,9 +35,9 @@ class PhantomConfig(_Strict):
     side: Literal["right", "left"] = "right"
     plantar_tissue_scale: float = Field(1.0, gt=0.3, lt=3.0, description="scales plantar soft-tissue thickness")
     arch_scale: float = Field(1.0, gt=0.3, lt=2.0, description="scales calcaneal pitch and 1st metatarsal declination")
-    plafond_rim: float = Field(3.0, ge=0.0, le=6.0, description=(
-        "blend radius of the tibial plafond's rims, mm (0 = sharp): the augmented two-pass joints need ~3 "
-        "(at a sharp rim their first update inverted a talar element under the posterior-medial rim)"))
+    plafond_rim: float = Field(0.0, ge=0.0, le=6.0, description=(
+        "blend radius of the tibial plafond's rims, mm (0 = sharp); the augmented two-pass joints of "
+        "examples/penetration_free.yaml need 3"))
 
 
 class MaterialsConfig(_Strict):
@@ -59,18 +59,18 @@ class MaterialsConfig(_Strict):
         "cartilage Poisson ratio nu (thesis Table 2.2.2.1: 0.4): the joint's elastic foundation then uses the "
         "layer's confined modulus E_c (1 - nu) / ((1 + nu) (1 - 2 nu)), 2.16 MPa, as the elastic-foundation "
         "model of articular contact does (Blankevoort et al. 1991, Bei & Fregly 2004); null: E_c itself"))
-    bone_contact_stiffness: float | None = Field(3000.0, gt=0, description=(
+    bone_contact_stiffness: float | None = Field(1000.0, gt=0, description=(
         "extra slope once a joint's cartilage layer is squeezed through (bone on bone), MPa/mm; null = none. "
-        "Coarse phantom at the target with 1000 and one pass, no augmentation (session 16's defaults): the talus "
-        "0.67 mm into the tibia (675 MPa on the plafond's posterior rim row), the proximal rims up to 0.60 mm; "
-        "3000, two-pass, augmented (the defaults since session 18): every joint within 0.15 mm"))
-    bone_penetration_tol: float | None = Field(0.15, gt=0, description=(
+        "Coarse phantom at the target, one-pass: the talus 0.67 mm into the tibia (675 MPa on the plafond's "
+        "posterior rim row), the proximal rims up to 0.60 mm; examples/penetration_free.yaml: 3000, two-pass, "
+        "augmented (every joint within 0.14 mm)"))
+    bone_penetration_tol: float | None = Field(None, gt=0, description=(
         "augmented Lagrangian on the bone stop once the GRF search has landed: while a joint's bone-on-bone "
         "penetration or the bones' overlap exceeds this (mm), each contact point's stop multiplier is updated to "
         "its pressure (Uzawa), one update an increment of a step at the same TMF, and the GRF is checked again; "
-        "null: the plain penalty (faster: the coarse baseline's 143 iterations are 99 without the 4 updates and "
-        "the second GRF trial they need)"))
-    joint_two_pass: bool = Field(True, description=(
+        "null: the plain penalty. examples/penetration_free.yaml: 0.15 (4 updates, 42 iterations, on the coarse "
+        "phantom)"))
+    joint_two_pass: bool = Field(False, description=(
         "joint contact both ways round (balanced two-pass: each bone's surface nodes kept out of the other, each on "
         "half its area); false: node-to-surface from the distal bone only, whose convex proximal rims sink into it "
         "unseen (coarse phantom, 1000 MPa/mm: naviculocuneiform 1 0.48-0.60 mm, TMT5 0.43, TMT1 0.36); about 1.15x "

@@ -70,9 +70,8 @@ class PhantomParams:
     heel_pad, forefoot_pad: plantar soft-tissue thickness under the calcaneus / MTH2.
     joint_gap: separation of articulating bone surfaces.
     plafond_rim: blend radius of the plafond's rims, where the mortise cut meets the distal tibia
-    (0 = sharp, the default here; `footfe run`'s phantom.plafond_rim is 3). The augmented two-pass
-    joints need ~3 mm: at a sharp rim their first update inverted a talar element under the
-    posterior-medial rim.
+    (0 = sharp). The augmented two-pass joints need ~3 mm: at a sharp rim their first update
+    inverted a talar element under the posterior-medial rim (examples/penetration_free.yaml).
     leg_cut_above_ankle: height of the proximal cut above the talar dome.
     side: "right" or "left" (left = mirror image in y).
     voxel_mm: voxel edge (isotropic).

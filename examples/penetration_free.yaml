@@ -1,0 +1,27 @@
+# The thesis's two cases with joints kept within 0.15 mm of bone-on-bone (issue 5's 0.2 mm check):
+# two-pass joint contact, a 3000 MPa/mm bone stop augmented (Uzawa multipliers) at the GRF search's
+# landed state, and the plafond's rims rounded 3 mm (at a sharp rim the first update inverted a
+# talar element). Run: footfe run examples/penetration_free.yaml -o DIR
+#
+# Measured on the coarse phantom, 2-core machine (session 17):
+#   fresh mesh, both cases: 9 min 32 s, 1.69 GB; worst bone overlap 0.139 mm (baseline, TMF 4620.9 N,
+#   145 iterations) and 0.080 mm (toe flexors off, 4932.3 N, 240 iterations).
+#   deterministic mesh, baseline: 4 min 03 s, 143 iterations, worst 0.134 mm.
+#   NOT yet robust: on one of three fresh meshings (two gave the same node and tet counts) the
+#   toe flexors off stalled at TMF 4668 N (GRF 583 N)
+#   before any augmentation, soft tissue at the medial midfoot inverting in the second iteration of
+#   every cut-back increment (down to 0.4 N of TMF). The defaults (one-pass, 1000 MPa/mm, no
+#   augmentation, sharp rim) leave the talus 0.67 mm in the tibia but have not stalled.
+phantom:
+  plafond_rim: 3.0
+materials:
+  joint_two_pass: true
+  bone_contact_stiffness: 3000.0
+  bone_penetration_tol: 0.15
+loading:
+  cases:
+    - name: baseline
+    - name: toe_flexors_off
+      muscle_scale:
+        flexor hallucis longus: 0.0
+        flexor digitorum longus: 0.0
