@@ -7,11 +7,13 @@
 #   fresh mesh, both cases: 9 min 32 s, 1.69 GB; worst bone overlap 0.139 mm (baseline, TMF 4620.9 N,
 #   145 iterations) and 0.080 mm (toe flexors off, 4932.3 N, 240 iterations).
 #   deterministic mesh, baseline: 4 min 03 s, 143 iterations, worst 0.134 mm.
-#   NOT yet robust: on one of three fresh meshings (two gave the same node and tet counts) the
-#   toe flexors off stalled at TMF 4668 N (GRF 583 N)
-#   before any augmentation, soft tissue at the medial midfoot inverting in the second iteration of
-#   every cut-back increment (down to 0.4 N of TMF). The defaults (one-pass, 1000 MPa/mm, no
-#   augmentation, sharp rim) leave the talus 0.67 mm in the tibia but have not stalled.
+#   Session 17: on one of three fresh meshings the toe flexors off stalled at TMF 4668 N, tissue
+#   inverting in every cut-back increment: most likely the Newton lurch of a bone whose joints had
+#   opened that session 18 reproduced and solver.max_correction now limits.
+#   Session 18, three fresh meshings: two met the tolerance (worst 0.139 / 0.099 mm; 9 min 27 s for
+#   both cases), but on the third the baseline's first augmentation update did not converge at any
+#   relaxation (an MTP 2 contact point cycling at 2.4 N): the case kept its penalty state (worst
+#   0.49 mm) and said the tolerance was not met. So these are not the defaults yet.
 phantom:
   plafond_rim: 3.0
 materials:
