@@ -614,6 +614,8 @@ def test_a_lurch_along_a_soft_mode_is_limited_to_max_correction_and_converges():
     along the soft truss alone is 5000 mm (250 mm at the smallest increment allowed here), inverted
     at every halving: unlimited, the step fails. Limited to max_correction = 2 mm, the line search
     halves what inverts, the node reaches the stop within two iterations and Newton converges."""
+    import scipy.sparse as sp
+
     from footfe.materials.truss import TrussElastic
     from footfe.model.model import TrussBlock
     from footfe.solver.assembly import InvertedElementsError
@@ -625,10 +627,7 @@ def test_a_lurch_along_a_soft_mode_is_limited_to_max_correction_and_converges():
                 raise InvertedElementsError(1, "TISSUE")
             f = np.zeros(6)
             f[3] = 1000.0 * max(x - 1.0, 0.0)
-            K = None
-            if tangent:
-                import scipy.sparse as sp
-                K = sp.csr_matrix(([1000.0 if x > 1.0 else 0.0], ([3], [3])), shape=(6, 6))
+            K = sp.csr_matrix(([1000.0 if x > 1.0 else 0.0], ([3], [3])), shape=(6, 6)) if tangent else None
             return f, K, True
 
     nodes = np.array([[0.0, 0, 0], [10.0, 0, 0]])

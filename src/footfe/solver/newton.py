@@ -66,7 +66,7 @@ class SolverOptions:
     # coarse foot's navicular 37 mm with tissue 114 mm (any increment size: the converged state's
     # own residual, inside tolerance, was enough), inverting the tissue at every halving down to
     # 1/16: the toe-flexors-off case stalled. Limited, the bone moves until its joints close again
-    # and Newton goes on from there. None: unlimited (ABAQUS has no such limit)
+    # and Newton goes on from there. None: unlimited
     max_correction: float | None = 2.0
     divergence_checks: int = 2  # consecutive residual increases that count as divergence (ABAQUS: 2)
     easy_iterations: int = 5
