@@ -414,6 +414,35 @@ def test_small_sliding_joint_turned_on_a_cylinder_carries_no_moment_once_renewed
         assert abs(M_conv) == pytest.approx(lag, rel=0.3)
 
 
+def test_held_facets_keep_a_converged_state_in_equilibrium_where_renewal_moves_it():
+    """NodeToSurface.hold_facets: the next increment starts on the last one's facets, so a step at
+    the same load (the push-off's multiplier updates) starts with the forces it converged with.
+    The premise, on the cylinder turned 6 deg with facets from 5 deg: renewing them at 6 deg
+    changes the contact forces (the slave points' normals swing by a facet's turn)."""
+    from footfe.contact.nts import NodeToSurface
+
+    m, n_in = _cylinder_joint(True)
+    c = NodeToSurface(m, m.contact_pairs[0])
+    X = m.nodes
+
+    def motion(deg):
+        a = np.radians(deg)
+        R = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1.0]])
+        u = np.zeros_like(X)
+        u[:n_in] = X[:n_in] @ R.T - X[:n_in] + [0.2 * np.cos(a), 0.2 * np.sin(a), 0.0]
+        return u.ravel()
+
+    c.begin_increment(motion(5))
+    u6 = motion(6)
+    f_conv = c.evaluate(u6, False)[0]
+    c.hold_facets = True
+    c.begin_increment(u6)
+    assert np.array_equal(c.evaluate(u6, False)[0], f_conv)
+    c.hold_facets = False
+    c.begin_increment(u6)
+    assert np.abs(c.evaluate(u6, False)[0] - f_conv).max() > 1e-3 * np.abs(f_conv).max()
+
+
 @pytest.mark.parametrize("renew", [False, True])
 def test_small_sliding_points_overhanging_the_master_carry_nothing(renew):
     """A slave face (x 0.5..1.5 mm) half past its master (x 0..1 mm), 1 mm apart and closed by
@@ -591,3 +620,61 @@ def test_two_pass_augmentation_switches_reach_both_passes():
     assert not two.augment and two.relaxation == 1.0
     two.augment, two.force_augment, two.relaxation = True, True, 0.25
     assert all(c.augment and c.force_augment and c.relaxation == 0.25 for c in two.passes)
+
+
+def test_a_solver_resumed_with_the_saved_contact_history_goes_on_as_if_never_stopped():
+    """A checkpoint (u, the load, NewtonSolver.contribution_history) taken half way through a
+    frictional push lets a fresh solver finish the push exactly where an uninterrupted one ends:
+    the block sticks at T = 0.6 mu N, its base displaced by the elastic slip tau / k_t. Resumed
+    without the history the stick anchors restart at the half-pushed points with no shear, so the
+    block slips another half of that (the failure a loaded push-off resume had: 441 N of residual)."""
+    from dataclasses import replace
+
+    from footfe.model.model import NodalLoads
+    from footfe.solver.newton import NewtonSolver
+
+    m = cv.friction_block_model(0.6, 0.3)
+    press, push = m.steps
+    n_press = len(press.loads.dofs)
+    vals = push.loads.values.copy()
+    vals[n_press:] *= 0.5
+    half = replace(push, name="half", loads=NodalLoads(push.loads.dofs, vals))
+    opt = SolverOptions(residual_tol=1e-9, displacement_tol=1e-9, max_iterations=25)
+
+    ref = NewtonSolver(m, opt)
+    for st in (press, half, push):
+        assert ref.run_step(st).converged
+    first = NewtonSolver(m, opt)
+    for st in (press, half):
+        assert first.run_step(st).converged
+    saved = {"u": first.u.copy(), **first.contribution_history()}
+    assert any(k.endswith(":anchor_bary") for k in saved) and any(k.endswith(":status") for k in saved)
+
+    def resumed(history: bool):
+        s = NewtonSolver(m, opt, u0=saved["u"])
+        s.f_prev, s.last_step = first.f_prev.copy(), half
+        if history:
+            s.restore_contribution_history(saved)
+        assert s.run_step(push).converged
+        return s.u.reshape(-1, 3)
+
+    base = m.node_sets["BASE"]
+    u_ref = ref.u.reshape(-1, 3)[base, 0]
+    slip = float(u_ref.mean())
+    assert slip > 0
+    assert np.abs(resumed(True)[base, 0] - u_ref).max() <= 1e-8 * slip
+    # the premise: the history matters. Without it the base slips about half as far again (the
+    # half push's elastic slip once more; measured 1.43 x, the nodes' shares of it not uniform)
+    assert 1.3 <= float(resumed(False)[base, 0].mean()) / slip <= 1.6
+
+
+def test_a_saved_contact_history_of_another_model_is_refused():
+    from footfe.solver.newton import NewtonSolver
+
+    big, small = cv.friction_block_model(0.6, 0.3), cv.friction_block_model(0.6, 0.3, cells=(4, 4, 2))
+    saved = NewtonSolver(big, SolverOptions()).contribution_history()
+    other = NewtonSolver(small, SolverOptions())
+    with pytest.raises(ModelError, match="does not fit this model"):
+        other.restore_contribution_history(saved)
+    with pytest.raises(ModelError, match="no contact history"):
+        other.restore_contribution_history({"u": np.zeros(small.n_dof)})

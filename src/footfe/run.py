@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import resource
 import shutil
 import time
@@ -300,6 +301,16 @@ def case_summary(fm, solver, result, case, cfg: Config, wall: float) -> dict:
     }
 
 
+def save_checkpoint(path: Path, u: np.ndarray, tmf: float, solver) -> None:
+    """Write a converged state (displacements, TMF, the contacts' history) for ``--resume``. Written
+    to a temporary file first and then renamed: a run killed while writing keeps the last whole
+    checkpoint."""
+    tmp = path.with_name(path.name + ".part")
+    with open(tmp, "wb") as fh:
+        np.savez(fh, u=u, tmf=tmf, **solver.contribution_history())
+    os.replace(tmp, path)
+
+
 def solver_options(cfg: Config):
     """The Newton options a case file asks for (``solver:`` section)."""
     from footfe.solver.newton import SolverOptions
@@ -366,9 +377,10 @@ def run(cfg: Config, out: Path | None = None, resume: bool = False, overwrite: b
         cdir.mkdir(exist_ok=True)
         u0, tmf0 = None, None
         state_file = cdir / "state.npz"
+        saved = None
         if resume and state_file.exists():
-            st = np.load(state_file)
-            u0, tmf0 = st["u"], float(st["tmf"])
+            saved = dict(np.load(state_file))
+            u0, tmf0 = saved["u"], float(saved["tmf"])
             log(f"case {case.name}: resuming from the converged state at TMF = {tmf0:.1f} N")
         t0 = time.perf_counter()
 
@@ -385,6 +397,11 @@ def run(cfg: Config, out: Path | None = None, resume: bool = False, overwrite: b
         solver = NewtonSolver(fm.model, opts, contributions=fm.contributions(), u0=u0, on_increment=progress)
         if u0 is not None:
             solver.f_prev = fm.loads(tmf0, case.muscle_scale).vector(fm.model.n_dof)
+            if any(k.count(":") >= 2 for k in saved):
+                solver.restore_contribution_history(saved)
+            else:
+                log(f"case {case.name}: the saved state holds no contact history (an older checkpoint): "
+                    "the friction anchors restart at the saved positions, so the first increment starts off equilibrium")
 
         trials: list[dict] = []  # the converged load history, for history.pvd
 
@@ -398,7 +415,7 @@ def run(cfg: Config, out: Path | None = None, resume: bool = False, overwrite: b
         result = find_tmf(fm, solver, cfg.loading.target_grf, cfg.loading.grf_tolerance, case.muscle_scale,
                           tmf0=tmf0 if tmf0 is not None else cfg.loading.initial_tmf, max_trials=cfg.loading.max_trials,
                           log=lambda m, name=case.name: log(f"  [{name}] {m}"), on_trial=record_trial, progress=progress,
-                          checkpoint=lambda u, tmf, f=state_file: np.savez(f, u=u, tmf=tmf),
+                          checkpoint=lambda u, tmf, f=state_file, solver=solver: save_checkpoint(f, u, tmf, solver),
                           max_increment=cfg.solver.max_increment or MAX_INCREMENT[cfg.resolution],
                           augment=joint_contacts(solver) if cfg.materials.bone_penetration_tol is not None else None,
                           overlap_excess=(lambda u: max(v["max_overlap_mm"] for v in _bone_overlap(fm.model, u.reshape(-1, 3)).values())

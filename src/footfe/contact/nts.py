@@ -472,6 +472,13 @@ class NodeToSurface:
         #: update even within the tolerance (any penetration): a caller whose own measure of the
         #: overlap is still over it asks for one more round
         self.force_augment = False
+        #: keep the small-sliding facets and overhangs of the last increment instead of renewing
+        #: them at the next increment's start: a step at an unchanged load that only updates the
+        #: multipliers (the push-off's settling) then starts in the equilibrium it left. Renewed at
+        #: a converged state, the coarse push-off's joints switched 6 rim points on or off and 41
+        #: facets, a residual of 296 N (0.014 N before; facets alone 8 N), from which the update's
+        #: Newton iterations stagnated at 2-50 N at every relaxation (one run in four)
+        self.hold_facets = False
         self._start_tri, self._start_bary = self.anchor_tri.copy(), self.anchor_bary.copy()
         self._status_check = self.status_conv.copy()
         self._n_aug = 0
@@ -670,7 +677,7 @@ class NodeToSurface:
         return f, K, sym
 
     def begin_increment(self, u_conv):
-        if self.small is not None and self.pair.renew_each_increment:
+        if self.small is not None and self.pair.renew_each_increment and not self.hold_facets:
             x = self.model.nodes + np.asarray(u_conv).reshape(-1, 3)
             pr, held = self._search(x, self._points(x)), self.small
             ok = pr.tri >= 0  # a point off every master facet keeps the facet it had
@@ -719,6 +726,46 @@ class NodeToSurface:
                 tri[slip], bary[slip] = self._anchor_from_points(pts, x)
             self.anchor_tri, self.anchor_bary = tri, bary
         self.status_conv = status.copy()
+
+    def history_state(self) -> dict[str, np.ndarray]:
+        """The converged increment's contact history: what the next increment starts from besides
+        the displacements (stick anchors, status, multipliers, small-sliding facets and overhangs,
+        the search's preferred facets). A checkpoint holds it so that a resumed run goes on where it
+        stopped: without it the stick anchors restart at the current points, the skin's friction
+        drops to 0 under load and the first increment starts out of equilibrium (measured: the
+        coarse push-off resumed at TMF 4.8 kN failed at every cutback, 441 N of residual)."""
+        h = {"status": self.status_conv, "lam": self.lam_conv, "excess": np.array(self.excess_conv),
+             "anchor_tri": self.anchor_tri, "anchor_bary": self.anchor_bary, "off": self.off}
+        if self.small is not None:
+            h["small_tri"], h["small_bary"] = self.small
+        if self._prefer is not None:
+            h["prefer"] = self._prefer
+        return {k: np.asarray(v).copy() for k, v in h.items()}
+
+    def restore_history(self, h: dict[str, np.ndarray], u: np.ndarray) -> None:
+        """Take up a :meth:`history_state` saved at the converged state ``u`` (a resume)."""
+        nq = self.n_points
+        need = {"status", "lam", "excess", "anchor_tri", "anchor_bary", "off"} | ({"small_tri", "small_bary"} if self.small is not None else set())
+        missing = sorted(need - set(h))
+        bad = sorted(k for k, v in h.items() if k != "excess" and (np.ndim(v) == 0 or len(v) != nq))
+        if missing or bad:
+            raise ModelError(f"contact pair {self.pair.name!r}: the saved contact history does not fit this model "
+                             f"({nq} contact points; missing {missing or 'nothing'}, wrong length {bad or 'none'}): "
+                             "it was written for another mesh or contact set-up; resume only on the run folder's own mesh")
+        self.status_conv = np.asarray(h["status"], np.int8).copy()
+        self.lam_conv = np.asarray(h["lam"], float).copy()
+        self.lam = self.lam_conv.copy()
+        self.excess_conv = float(h["excess"])
+        self.anchor_tri = np.asarray(h["anchor_tri"], np.int64).copy()
+        self.anchor_bary = np.asarray(h["anchor_bary"], float).copy()
+        self.off = np.asarray(h["off"], bool).copy()
+        if self.small is not None:
+            self.small = (np.asarray(h["small_tri"], np.int64).copy(), np.asarray(h["small_bary"], float).copy())
+        self._prefer = np.asarray(h["prefer"], np.int64).copy() if "prefer" in h else None
+        self._status_check = self.status_conv.copy()
+        self._start_tri, self._start_bary = self.anchor_tri.copy(), self.anchor_bary.copy()
+        self.state = self._evaluate(u, False)[2]
+        self._last = None
 
     def status_changes(self, closure_only: bool = False) -> int:
         """Contact points carrying pressure (> 1 % of the peak) whose status (open / stick / slip)
@@ -860,10 +907,22 @@ class TwoPass:
     def accept_increment(self, u):
         for c in self.passes:
             c.accept_increment(u)
+        self._join_states()
+
+    def _join_states(self) -> None:
+        """The pair's state: its passes' states together."""
         a, b = (c.state for c in self.passes)
         self.state = ContactState(self.pair.name, *(np.concatenate([getattr(a, k), getattr(b, k)])
                                                     for k in ("nodes", "area", "cpress", "cshear1", "cshear2", "copen",
                                                               "cstatus", "normal", "tau")))
+
+    def history_state(self) -> dict[str, np.ndarray]:
+        return {f"pass{i}.{k}": v for i, c in enumerate(self.passes) for k, v in c.history_state().items()}
+
+    def restore_history(self, h: dict[str, np.ndarray], u: np.ndarray) -> None:
+        for i, c in enumerate(self.passes):
+            c.restore_history({k.split(".", 1)[1]: v for k, v in h.items() if k.startswith(f"pass{i}.")}, u)
+        self._join_states()
 
     def status_changes(self, closure_only: bool = False) -> int:
         return sum(c.status_changes(closure_only) for c in self.passes)
@@ -881,6 +940,7 @@ class TwoPass:
     augment = _on_both_passes("augment")
     force_augment = _on_both_passes("force_augment")
     relaxation = _on_both_passes("relaxation")
+    hold_facets = _on_both_passes("hold_facets")
 
     def max_excess(self) -> float:
         return max(c.max_excess() for c in self.passes)

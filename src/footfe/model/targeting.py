@@ -181,6 +181,19 @@ def _settle(fm, solver, tmf, muscle_scale, augment, n, log, progress, checkpoint
     what was not."""
     for c in augment:
         c.augment = True
+    # the updates' steps keep the landed increment's contact facets (see NodeToSurface.hold_facets):
+    # each then starts in the equilibrium it is to re-converge, and only the multipliers move
+    held = [(c, c.hold_facets) for c in augment if hasattr(c, "hold_facets")]
+    for c, _ in held:
+        c.hold_facets = True
+    try:
+        return _update_multipliers(fm, solver, tmf, muscle_scale, augment, n, log, progress, checkpoint, overlap_excess)
+    finally:
+        for c, was in held:
+            c.hold_facets = was
+
+
+def _update_multipliers(fm, solver, tmf, muscle_scale, augment, n, log, progress, checkpoint, overlap_excess):
     w, done = 1.0, 0
     while done < n:
         contact = max(c.max_excess() for c in augment)

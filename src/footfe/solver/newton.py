@@ -29,7 +29,7 @@ from typing import Callable
 import numpy as np
 import scipy.sparse as sp
 
-from footfe.errors import LinearSolverError, MaterialStabilityError
+from footfe.errors import LinearSolverError, MaterialStabilityError, ModelError
 from footfe.model.checks import check_constraints
 from footfe.model.model import Model, Step
 from footfe.solver.assembly import Assembler, InvertedElementsError
@@ -370,6 +370,35 @@ class NewtonSolver:
     @property
     def converged(self) -> bool:
         return all(s.converged for s in self.summaries)
+
+    def contribution_history(self) -> dict[str, np.ndarray]:
+        """The history the contributions carry from one converged increment to the next (contact
+        anchors, status, multipliers, facets), keyed ``"<i>:<pair>:<field>"``: with ``u`` and the load
+        level it is the whole state a checkpoint must hold (numpy.savez-able arrays)."""
+        out = {}
+        for i, c in enumerate(self.system.contributions):
+            if hasattr(c, "history_state"):
+                name = getattr(getattr(c, "pair", None), "name", type(c).__name__)
+                out.update({f"{i}:{name}:{k}": v for k, v in c.history_state().items()})
+        return out
+
+    def restore_contribution_history(self, saved) -> None:
+        """Take up a :meth:`contribution_history` saved with the converged state ``self.u``
+        (``saved`` may hold other keys too, e.g. a checkpoint's ``u``); the internal forces are
+        evaluated again with it. A model whose contributions differ from the saved ones is refused
+        (ModelError naming the first that does not fit)."""
+        keys = [k for k in saved if k.count(":") >= 2]
+        for i, c in enumerate(self.system.contributions):
+            if not hasattr(c, "history_state"):
+                continue
+            name = getattr(getattr(c, "pair", None), "name", type(c).__name__)
+            prefix = f"{i}:{name}:"
+            mine = {k[len(prefix):]: saved[k] for k in keys if k.startswith(prefix)}
+            if not mine:
+                raise ModelError(f"the saved state has no contact history for contribution {i} ({name!r}): it was "
+                                 "written for another model or contact set-up")
+            c.restore_history(mine, self.u)
+        self.f_int, _ = self.system(self.u, tangent=False)
 
     def reactions(self) -> np.ndarray:
         """Reaction forces (n_nodes, 3) at the DOFs prescribed in the last step: f_int - f_ext there."""
