@@ -401,6 +401,7 @@ def test_small_sliding_joint_turned_on_a_cylinder_carries_no_moment_once_renewed
     for k in range(1, 7):
         c.begin_increment(motion(k - 1))
         M_inc, F = moment(motion(k))
+        c.accept_increment(motion(k))
     c.begin_increment(motion(6))
     M_conv, F = moment(motion(6))
     assert F > 10.0  # the layer is loaded: ~2.16 MPa x 0.2 / 0.5 over ~ 8 x 0.7 x 2 mm^2
@@ -435,6 +436,7 @@ def test_held_facets_keep_a_converged_state_in_equilibrium_where_renewal_moves_i
     c.begin_increment(motion(5))
     u6 = motion(6)
     f_conv = c.evaluate(u6, False)[0]
+    c.accept_increment(u6)
     c.hold_facets = True
     c.begin_increment(u6)
     assert np.array_equal(c.evaluate(u6, False)[0], f_conv)
@@ -480,6 +482,80 @@ def test_small_sliding_points_overhanging_the_master_carry_nothing(renew):
     # the overlap (0.5 x 1 mm) plus the outer half of the column on the master's edge (x = 1 mm)
     p = law.modulus / 1.0 * 0.5
     assert fz.sum() == pytest.approx(p * (0.5 + 0.125 / 2) * 1.0, rel=1e-9)
+
+
+def _edge_model():
+    """A slave face (x 0.5..1.5 mm, nodes every 0.125 mm) over the edge x = 1 mm of its master
+    (facets 0.25 mm wide), 1 mm apart, renewed each increment."""
+    from footfe.contact.nts import NodeToSurface
+    from footfe.contact.verification import face_triangles, two_blocks
+    from footfe.materials.elastic import LinearElastic
+    from footfe.model.model import Surface
+    from footfe.verification.box import box_tets
+
+    lo_n, lo_t = box_tets((1.0, 1.0, 1.0), (4, 4, 1))
+    up_n, up_t = box_tets((1.0, 1.0, 1.0), (8, 4, 1), origin=(0.5, 0.0, 2.0))
+    nodes, up_t = np.vstack([lo_n, up_n]), up_t + len(lo_n)
+    mat = LinearElastic(7300.0, 0.3)
+    pair = ContactPair("joint", "S", "M", Interaction("CARTILAGE", ElasticFoundation(2.16)), small_sliding=True,
+                       renew_each_increment=True)
+    m = Model(nodes, two_blocks(("LO", lo_t, mat), ("UP", up_t, mat)),
+              surfaces={"S": Surface("S", face_triangles(nodes, up_t, 2, 2.0)), "M": Surface("M", face_triangles(nodes, lo_t, 2, 1.0))},
+              contact_pairs=[pair])
+    return m, NodeToSurface(m, pair), len(lo_n)
+
+
+def test_rim_points_go_off_past_a_band_and_come_back_on_within_overhang():
+    """At a renewal a point in contact goes off only OVERHANG_OFF (0.5) facets past its master's
+    edge, a point off comes back on only within OVERHANG (0.25): slid 0.1 mm (0.4 facets) past,
+    the edge column stays on; the column that started 0.5 facets past stays off until it is
+    back within 0.25."""
+    from footfe.contact.nts import OVERHANG, OVERHANG_OFF
+
+    assert OVERHANG < 0.4 < OVERHANG_OFF
+    m, c, n_lo = _edge_model()
+    xs = m.nodes[c.slave, 0]
+    edge, past = np.isclose(xs, 1.0), np.isclose(xs, 1.125)
+
+    def renew_at(dx):
+        u = np.zeros_like(m.nodes)
+        u[n_lo:, 0] = dx
+        c.begin_increment(u.ravel())
+        c.accept_increment(u.ravel())
+
+    renew_at(0.0)
+    assert not c.off[edge].any() and c.off[past].all()  # 0 and 0.5 facets past
+    renew_at(0.1)
+    assert not c.off[edge].any()  # 0.4 facets past: still on (OVERHANG alone: off)
+    renew_at(0.15)
+    assert c.off[edge].all()  # 0.6 facets past: off
+    renew_at(0.1)
+    assert c.off[edge].all()  # back to 0.4: stays off
+    renew_at(0.05)
+    assert not c.off[edge].any()  # 0.2: on again
+    renew_at(-0.05)
+    assert c.off[past].all()  # the other column at 0.3 facets past: still off
+    renew_at(-0.1)
+    assert not c.off[past].any()  # at 0.1: on
+
+
+def test_a_retried_increment_starts_from_the_facets_of_the_last_converged_one():
+    """An increment that did not converge is retried from the same converged state: its renewal
+    is not repeated (a renewal Newton could not follow would fail at every increment size), the
+    retry takes up the facets and points off that the converged increment had."""
+    m, c, n_lo = _edge_model()
+    c.begin_increment(np.zeros(m.n_dof))
+    c.accept_increment(np.zeros(m.n_dof))
+    conv = (c.small[0].copy(), c.off.copy())
+    u = np.zeros_like(m.nodes)
+    u[n_lo:, 0] = 0.2  # the edge column 0.8 facets past: renewed off
+    c.begin_increment(u.ravel())
+    assert (c.off != conv[1]).any()  # the premise: the renewal changed something
+    c.begin_increment(u.ravel())  # no accept_increment: a retry
+    assert np.array_equal(c.small[0], conv[0]) and np.array_equal(c.off, conv[1])
+    c.accept_increment(u.ravel())
+    c.begin_increment(u.ravel())  # after a converged increment the renewal happens again
+    assert (c.off != conv[1]).any()
 
 
 def test_two_pass_contact_keeps_a_master_node_out_of_the_slave():

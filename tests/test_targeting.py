@@ -289,3 +289,21 @@ def test_an_overlap_over_the_tolerance_earns_updates_the_contact_points_do_not_a
     assert r.converged, r.message
     assert aug.updates == 1 and aug.force_augment is False
     assert 2.0 * aug.excess <= 1.0
+
+
+def test_a_resumed_search_from_a_state_past_the_target_unloads_on_its_first_increment():
+    """A state saved above the target (the push-off after its multiplier updates raised the GRF
+    1.4 % past it) resumed with its own TMF as the guess: the first trial must unload towards the
+    target from the GRF / TMF ratio, not re-solve the state in a step of no load (measured: four
+    increments of no load change before the second trial)."""
+    toy = _Toy(initial_increment=0.05)
+    solver = NewtonSolver(toy.model, SolverOptions())
+    first = find_tmf(toy, solver, target=1.2, rel_tol=0.01, tmf0=0.5)
+    assert first.converged
+    t1 = first.tmf
+    resumed = NewtonSolver(toy.model, SolverOptions(), u0=solver.u.copy())
+    resumed.f_prev = toy.loads(t1).vector(toy.model.n_dof)
+    loads = []
+    r = find_tmf(toy, resumed, target=1.0, rel_tol=0.01, tmf0=t1, progress=lambda rec, tmf, g: loads.append(tmf))
+    assert r.converged and abs(r.grf[2] - 1.0) <= 0.01, r.message
+    assert loads[0] < t1 * (1 - 1e-6) and r.tmf < t1  # before: loads[0] == t1, a step of no load

@@ -176,6 +176,15 @@ def orient_outward(model: Model, tris: np.ndarray) -> np.ndarray:
 #: edges carried 50-100 MPa on the bone stop, the largest joint "penetrations" after the talocrural)
 OVERHANG = 0.25
 
+#: a small-sliding point in contact goes off (overhangs) only this far past its master's boundary
+#: edge, and a point off comes back on within OVERHANG of it: a band, so that a loaded rim point
+#: hovering near the edge does not switch at every renewal. Renewed at a converged state of the
+#: coarse push-off (two-pass joints, 3000 MPa/mm stop, after four multiplier updates), the joints
+#: switched 73 points on or off with OVERHANG alone, a residual of 780 N from 0.0006 N (43 of
+#: them going off: 780 N by themselves), from which Newton did not converge at any increment size;
+#: with the band 32 points, 345 N
+OVERHANG_OFF = 0.5
+
 
 def boundary_edges(tris: np.ndarray) -> np.ndarray:
     """(m, 3) bool: whether the edge of each triangle opposite its vertex i belongs to no other
@@ -479,6 +488,9 @@ class NodeToSurface:
         #: facets, a residual of 296 N (0.014 N before; facets alone 8 N), from which the update's
         #: Newton iterations stagnated at 2-50 N at every relaxation (one run in four)
         self.hold_facets = False
+        #: whether the last increment begun converged (else the next begin_increment is its retry)
+        self._accepted = True
+        self._small_conv, self._off_conv = self.small, self.off
         self._start_tri, self._start_bary = self.anchor_tri.copy(), self.anchor_bary.copy()
         self._status_check = self.status_conv.copy()
         self._n_aug = 0
@@ -678,14 +690,23 @@ class NodeToSurface:
 
     def begin_increment(self, u_conv):
         if self.small is not None and self.pair.renew_each_increment and not self.hold_facets:
-            x = self.model.nodes + np.asarray(u_conv).reshape(-1, 3)
-            pr, held = self._search(x, self._points(x)), self.small
-            ok = pr.tri >= 0  # a point off every master facet keeps the facet it had
-            self.small = (np.where(ok, pr.tri, held[0]), np.where(ok[:, None], pr.bary, held[1]))
-            # decided once per increment, as the facet: a point that slid off during the increment
-            # keeps pressing until the next renewal, so Newton never sees it switch
-            if self.plane is None:
-                self.off = overhangs(*self.small, self._boundary) | self.behind
+            if not self._accepted:
+                # a retry of an increment that did not converge: it starts again from the facets the
+                # last converged increment had, so the retry starts in that equilibrium (a renewal
+                # that Newton could not follow fails at every increment size: the state is the same)
+                self.small, self.off = self._small_conv, self._off_conv
+            else:
+                self._small_conv, self._off_conv = self.small, self.off
+                x = self.model.nodes + np.asarray(u_conv).reshape(-1, 3)
+                pr, held = self._search(x, self._points(x)), self.small
+                ok = pr.tri >= 0  # a point off every master facet keeps the facet it had
+                self.small = (np.where(ok, pr.tri, held[0]), np.where(ok[:, None], pr.bary, held[1]))
+                # decided once per increment, as the facet: a point that slid off during the
+                # increment keeps pressing until the next renewal, so Newton never sees it switch
+                if self.plane is None:
+                    self.off = np.where(self.off, overhangs(*self.small, self._boundary),
+                                        overhangs(*self.small, self._boundary, tol=OVERHANG_OFF)) | self.behind
+            self._accepted = False
         self.lam = self.lam_conv.copy()
         self._n_aug = 0
         self._status_check = self.status_conv.copy()
@@ -703,6 +724,7 @@ class NodeToSurface:
             self._start_bary = np.where(keep[:, None], self.anchor_bary, here)
 
     def accept_increment(self, u):
+        self._accepted = True
         _, _, st, _ = self._evaluate(u, False)
         self.state = st
         last = self._last
@@ -762,6 +784,8 @@ class NodeToSurface:
         if self.small is not None:
             self.small = (np.asarray(h["small_tri"], np.int64).copy(), np.asarray(h["small_bary"], float).copy())
         self._prefer = np.asarray(h["prefer"], np.int64).copy() if "prefer" in h else None
+        self._accepted = True
+        self._small_conv, self._off_conv = self.small, self.off
         self._status_check = self.status_conv.copy()
         self._start_tri, self._start_bary = self.anchor_tri.copy(), self.anchor_bary.copy()
         self.state = self._evaluate(u, False)[2]

@@ -69,11 +69,12 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
         solver.last_step = fm.step("resumed state", now, muscle_scale)
     grf = fm.grf(solver.reactions()) if now > 0 else np.zeros(3)
     hist: list[tuple[float, float]] = [(now, float(grf[2]))]
-    if now > 0 and hist[0][1] < target * (1 - rel_tol) and abs(tmf - now) <= 1e-9 * now:
-        # a resumed state short of the target whose guess is its own load (footfe run --resume
+    if now > 0 and abs(hist[0][1] - target) > rel_tol * target and abs(tmf - now) <= 1e-9 * now:
+        # a resumed state off the target whose guess is its own load (footfe run --resume
         # passes the state's TMF): the first trial would be a step of no load, every
         # increment solving the same state again (measured at standard: 8 increments, 35
-        # iterations, ~7 min). Guess from the GRF / TMF ratio there instead; a state barely on
+        # iterations, ~7 min; above the target, a coarse push-off resumed after its multiplier
+        # updates: 4 increments). Guess from the GRF / TMF ratio there instead; a state barely on
         # the ground (GRF under 1 % of the target, 0 for a run stopped in its first increments)
         # has no ratio to trust, and with the ratio of a GRF of 0 the trial had no span at all
         # (an initial increment of 1e-17 refused).
