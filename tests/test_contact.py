@@ -415,36 +415,6 @@ def test_small_sliding_joint_turned_on_a_cylinder_carries_no_moment_once_renewed
         assert abs(M_conv) == pytest.approx(lag, rel=0.3)
 
 
-def test_held_facets_keep_a_converged_state_in_equilibrium_where_renewal_moves_it():
-    """NodeToSurface.hold_facets: the next increment starts on the last one's facets, so a step at
-    the same load (the push-off's multiplier updates) starts with the forces it converged with.
-    The premise, on the cylinder turned 6 deg with facets from 5 deg: renewing them at 6 deg
-    changes the contact forces (the slave points' normals swing by a facet's turn)."""
-    from footfe.contact.nts import NodeToSurface
-
-    m, n_in = _cylinder_joint(True)
-    c = NodeToSurface(m, m.contact_pairs[0])
-    X = m.nodes
-
-    def motion(deg):
-        a = np.radians(deg)
-        R = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1.0]])
-        u = np.zeros_like(X)
-        u[:n_in] = X[:n_in] @ R.T - X[:n_in] + [0.2 * np.cos(a), 0.2 * np.sin(a), 0.0]
-        return u.ravel()
-
-    c.begin_increment(motion(5))
-    u6 = motion(6)
-    f_conv = c.evaluate(u6, False)[0]
-    c.accept_increment(u6)
-    c.hold_facets = True
-    c.begin_increment(u6)
-    assert np.array_equal(c.evaluate(u6, False)[0], f_conv)
-    c.hold_facets = False
-    c.begin_increment(u6)
-    assert np.abs(c.evaluate(u6, False)[0] - f_conv).max() > 1e-3 * np.abs(f_conv).max()
-
-
 @pytest.mark.parametrize("renew", [False, True])
 def test_small_sliding_points_overhanging_the_master_carry_nothing(renew):
     """A slave face (x 0.5..1.5 mm) half past its master (x 0..1 mm), 1 mm apart and closed by

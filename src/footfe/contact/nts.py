@@ -481,13 +481,6 @@ class NodeToSurface:
         #: update even within the tolerance (any penetration): a caller whose own measure of the
         #: overlap is still over it asks for one more round
         self.force_augment = False
-        #: keep the small-sliding facets and overhangs of the last increment instead of renewing
-        #: them at the next increment's start: a step at an unchanged load that only updates the
-        #: multipliers (the push-off's settling) then starts in the equilibrium it left. Renewed at
-        #: a converged state, the coarse push-off's joints switched 6 rim points on or off and 41
-        #: facets, a residual of 296 N (0.014 N before; facets alone 8 N), from which the update's
-        #: Newton iterations stagnated at 2-50 N at every relaxation (one run in four)
-        self.hold_facets = False
         #: whether the last increment begun converged (else the next begin_increment is its retry)
         self._accepted = True
         self._small_conv, self._off_conv = self.small, self.off
@@ -689,7 +682,7 @@ class NodeToSurface:
         return f, K, sym
 
     def begin_increment(self, u_conv):
-        if self.small is not None and self.pair.renew_each_increment and not self.hold_facets:
+        if self.small is not None and self.pair.renew_each_increment:
             if not self._accepted:
                 # a retry of an increment that did not converge: it starts again from the facets the
                 # last converged increment had, so the retry starts in that equilibrium (a renewal
@@ -964,7 +957,6 @@ class TwoPass:
     augment = _on_both_passes("augment")
     force_augment = _on_both_passes("force_augment")
     relaxation = _on_both_passes("relaxation")
-    hold_facets = _on_both_passes("hold_facets")
 
     def max_excess(self) -> float:
         return max(c.max_excess() for c in self.passes)
