@@ -475,40 +475,6 @@ def _edge_model():
     return m, NodeToSurface(m, pair), len(lo_n)
 
 
-def test_rim_points_go_off_past_a_band_and_come_back_on_within_overhang():
-    """At a renewal a point in contact goes off only OVERHANG_OFF (0.5) facets past its master's
-    edge, a point off comes back on only within OVERHANG (0.25): slid 0.1 mm (0.4 facets) past,
-    the edge column stays on; the column that started 0.5 facets past stays off until it is
-    back within 0.25."""
-    from footfe.contact.nts import OVERHANG, OVERHANG_OFF
-
-    assert OVERHANG < 0.4 < OVERHANG_OFF
-    m, c, n_lo = _edge_model()
-    xs = m.nodes[c.slave, 0]
-    edge, past = np.isclose(xs, 1.0), np.isclose(xs, 1.125)
-
-    def renew_at(dx):
-        u = np.zeros_like(m.nodes)
-        u[n_lo:, 0] = dx
-        c.begin_increment(u.ravel())
-        c.accept_increment(u.ravel())
-
-    renew_at(0.0)
-    assert not c.off[edge].any() and c.off[past].all()  # 0 and 0.5 facets past
-    renew_at(0.1)
-    assert not c.off[edge].any()  # 0.4 facets past: still on (OVERHANG alone: off)
-    renew_at(0.15)
-    assert c.off[edge].all()  # 0.6 facets past: off
-    renew_at(0.1)
-    assert c.off[edge].all()  # back to 0.4: stays off
-    renew_at(0.05)
-    assert not c.off[edge].any()  # 0.2: on again
-    renew_at(-0.05)
-    assert c.off[past].all()  # the other column at 0.3 facets past: still off
-    renew_at(-0.1)
-    assert not c.off[past].any()  # at 0.1: on
-
-
 def test_a_retried_increment_starts_from_the_facets_of_the_last_converged_one():
     """An increment that did not converge is retried from the same converged state: its renewal
     is not repeated (a renewal Newton could not follow would fail at every increment size), the

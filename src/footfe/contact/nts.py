@@ -176,15 +176,6 @@ def orient_outward(model: Model, tris: np.ndarray) -> np.ndarray:
 #: edges carried 50-100 MPa on the bone stop, the largest joint "penetrations" after the talocrural)
 OVERHANG = 0.25
 
-#: a small-sliding point in contact goes off (overhangs) only this far past its master's boundary
-#: edge, and a point off comes back on within OVERHANG of it: a band, so that a loaded rim point
-#: hovering near the edge does not switch at every renewal. Renewed at a converged state of the
-#: coarse push-off (two-pass joints, 3000 MPa/mm stop, after four multiplier updates), the joints
-#: switched 73 points on or off with OVERHANG alone, a residual of 780 N from 0.0006 N (43 of
-#: them going off: 780 N by themselves), from which Newton did not converge at any increment size;
-#: with the band 32 points, 345 N
-OVERHANG_OFF = 0.5
-
 
 def boundary_edges(tris: np.ndarray) -> np.ndarray:
     """(m, 3) bool: whether the edge of each triangle opposite its vertex i belongs to no other
@@ -697,8 +688,7 @@ class NodeToSurface:
                 # decided once per increment, as the facet: a point that slid off during the
                 # increment keeps pressing until the next renewal, so Newton never sees it switch
                 if self.plane is None:
-                    self.off = np.where(self.off, overhangs(*self.small, self._boundary),
-                                        overhangs(*self.small, self._boundary, tol=OVERHANG_OFF)) | self.behind
+                    self.off = overhangs(*self.small, self._boundary) | self.behind
             self._accepted = False
         self.lam = self.lam_conv.copy()
         self._n_aug = 0
