@@ -196,6 +196,8 @@ def _settle(fm, solver, tmf, muscle_scale, augment, n, log, progress, checkpoint
             # the last update moved the GRF off the target: one more step at the corrected TMF,
             # with no update unless the load change asks for one (a second trial's few increments)
             step = fm.step("augmentation: GRF", step_tmf, muscle_scale)
+            # one increment (the change is a few % of the load), cut back if need be
+            step = replace(step, incrementation=replace(step.incrementation, initial=1.0, maximum=1.0))
             summ = solver.run_step(step)
             if summ.converged:
                 tmf, off_target = step_tmf, False
