@@ -688,5 +688,8 @@ def test_a_saved_contact_history_of_another_model_is_refused():
     other = NewtonSolver(small, SolverOptions())
     with pytest.raises(ModelError, match="does not fit this model"):
         other.restore_contribution_history(saved)
+    assert other.restore_contribution_history({"u": np.zeros(small.n_dof)}) is False  # an older checkpoint
+    part = {k: v for k, v in saved.items() if not k.startswith("0:")}
+    part["1:other:status"] = np.zeros(3)
     with pytest.raises(ModelError, match="no contact history"):
-        other.restore_contribution_history({"u": np.zeros(small.n_dof)})
+        other.restore_contribution_history(part)

@@ -397,9 +397,7 @@ def run(cfg: Config, out: Path | None = None, resume: bool = False, overwrite: b
         solver = NewtonSolver(fm.model, opts, contributions=fm.contributions(), u0=u0, on_increment=progress)
         if u0 is not None:
             solver.f_prev = fm.loads(tmf0, case.muscle_scale).vector(fm.model.n_dof)
-            if any(k.count(":") >= 2 for k in saved):
-                solver.restore_contribution_history(saved)
-            else:
+            if not solver.restore_contribution_history(saved):
                 log(f"case {case.name}: the saved state holds no contact history (an older checkpoint): "
                     "the friction anchors restart at the saved positions, so the first increment starts off equilibrium")
 

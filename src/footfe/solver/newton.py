@@ -382,12 +382,15 @@ class NewtonSolver:
                 out.update({f"{i}:{name}:{k}": v for k, v in c.history_state().items()})
         return out
 
-    def restore_contribution_history(self, saved) -> None:
+    def restore_contribution_history(self, saved) -> bool:
         """Take up a :meth:`contribution_history` saved with the converged state ``self.u``
         (``saved`` may hold other keys too, e.g. a checkpoint's ``u``); the internal forces are
-        evaluated again with it. A model whose contributions differ from the saved ones is refused
-        (ModelError naming the first that does not fit)."""
+        evaluated again with it. Returns False, changing nothing, when ``saved`` holds no history
+        at all (a checkpoint written without it); a model whose contributions differ from the
+        saved ones is refused (ModelError naming the first that does not fit)."""
         keys = [k for k in saved if k.count(":") >= 2]
+        if not keys:
+            return False
         for i, c in enumerate(self.system.contributions):
             if not hasattr(c, "history_state"):
                 continue
@@ -399,6 +402,7 @@ class NewtonSolver:
                                  "written for another model or contact set-up")
             c.restore_history(mine, self.u)
         self.f_int, _ = self.system(self.u, tangent=False)
+        return True
 
     def reactions(self) -> np.ndarray:
         """Reaction forces (n_nodes, 3) at the DOFs prescribed in the last step: f_int - f_ext there."""
