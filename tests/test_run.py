@@ -150,6 +150,28 @@ def _case(run_dir, name):
     return json.loads((run_dir / name / "summary.json").read_text())
 
 
+def test_a_loaded_case_resumes_from_its_checkpoint(pushoff_dir, tmp_path):
+    """`footfe run --resume` from the baseline's last checkpoint (the loaded foot at the target,
+    with its contact history) goes on where the run stopped: one landing of a few iterations at
+    the same TMF. Without the history (before session 19) the skin's stick anchors restarted
+    under load and the first increment failed at every cutback (441 N of residual)."""
+    import shutil
+
+    d = tmp_path / "resumed"
+    (d / "baseline").mkdir(parents=True)
+    shutil.copy(pushoff_dir / "config.yaml", d / "config.yaml")
+    shutil.copytree(pushoff_dir / "mesh", d / "mesh")
+    shutil.copy(pushoff_dir / "baseline" / "state.npz", d / "baseline" / "state.npz")
+    r = CliRunner().invoke(app, ["run", "--resume", str(d), "--case", "baseline"])
+    assert r.exit_code == 0, r.output[-3000:]
+    assert "holds no contact history" not in r.output
+    s, before = _case(d, "baseline"), _case(pushoff_dir, "baseline")
+    assert s["converged"], s["message"]
+    assert s["grf_N"]["vertical"] == pytest.approx(TARGET, rel=0.01)
+    assert s["tmf_N"] == pytest.approx(before["tmf_N"], rel=0.01)
+    assert s["solver_statistics"]["iterations"] <= 12, s["solver_statistics"]  # measured: 5
+
+
 def test_pushoff_reaches_the_target_grf_in_equilibrium_with_tension_only_members(pushoff_dir):
     assert json.loads((pushoff_dir / "summary.json").read_text())["converged"]
     for name in ("baseline", "toe_flexors_off"):
