@@ -169,7 +169,7 @@ def test_a_loaded_case_resumes_from_its_checkpoint(pushoff_dir, tmp_path):
     assert s["converged"], s["message"]
     assert s["grf_N"]["vertical"] == pytest.approx(TARGET, rel=0.01)
     assert s["tmf_N"] == pytest.approx(before["tmf_N"], rel=0.01)
-    assert s["solver_statistics"]["iterations"] <= 12, s["solver_statistics"]  # measured: 5
+    assert s["solver_statistics"]["iterations"] <= 12, s["solver_statistics"]  # a penetration-free baseline: 5
 
 
 def test_pushoff_reaches_the_target_grf_in_equilibrium_with_tension_only_members(pushoff_dir):
