@@ -205,18 +205,13 @@ class _Augmented:
     update (a refusal of a converged iterate while ``augment`` is on) divides by 3, taking effect
     when the increment is accepted (as NodeToSurface.max_excess)."""
 
-    def __init__(self, n_dof, excess=20.0, fail_full_update=False, fail_always=False, push=None):
+    def __init__(self, n_dof, excess=20.0, fail_full_update=False, fail_always=False):
         self.n_dof, self.excess, self.augment, self.updates = n_dof, excess, False, 0
         self.relaxation, self.fail, self.fail_always, self._pending = 1.0, fail_full_update, fail_always, None
         self.force_augment = False
-        # (dofs, force per update): a load each accepted update adds, as the stiffened joints'
-        # share of the muscles' pull that reaches the ground
-        self.push = push
 
     def evaluate(self, u, tangent=True):
         f = np.zeros(self.n_dof)
-        if self.push is not None:  # the update pending in this increment counts (Newton re-converges with it)
-            f[self.push[0]] += self.push[1] * (self.updates + (self._pending is not None))  # internal: -f is the load
         if self._pending is not None and ((self.fail and self.relaxation == 1.0) or self.fail_always):
             f[-3:] = 1e6  # a full update this model cannot take: it turns the block inside out
         return f, None, True
@@ -251,31 +246,11 @@ def test_the_landed_state_is_settled_by_augmentation_then_checked_again():
     assert aug.updates == 3 and aug.excess <= 1.0
     settle = [x for x in recs if x.step.startswith("augmentation") and x.converged]
     assert len(settle) == 3
-    # the TMF moves only by the GRF / TMF ratio's correction (the updates here change no force)
-    assert r.history[-1][0] == pytest.approx(r.history[-2][0], rel=0.005) and abs(r.grf[2] - 1.0) <= 0.01
+    assert r.history[-1][0] == pytest.approx(r.history[-2][0]) and abs(r.grf[2] - 1.0) <= 0.01
     assert any(m.startswith("settled:") and "0.74 x its tolerance" in m for m in msgs), msgs
     # updates happen only once the search has landed
     assert [x.step for x in recs[-3:]] == ["augmentation 1", "augmentation 2", "augmentation 3"]
     assert not any(x.step.startswith("augmentation") for x in recs[:-3])
-
-
-def test_updates_that_raise_the_grf_move_the_tmf_back_to_the_target_without_another_trial():
-    """Each update adds a downward push of 3 % of the target on the block's top (as the push-off's
-    stiffened joints pass more of the muscles' pull to the ground: +1.8 % over four updates):
-    over three updates the GRF would end 9 % high at the landed TMF and need a second trial.
-    Each update after the first moves the TMF by the GRF / TMF ratio, so the search ends after
-    its first trial, on the target."""
-    toy = _Toy(initial_increment=0.05)
-    top_z = 3 * toy.top + 2
-    aug = _Augmented(3 * len(toy.model.nodes), push=(top_z, 0.03 / len(toy.top)))
-    recs = []
-    solver = NewtonSolver(toy.model, SolverOptions(), contributions=[aug], on_increment=recs.append)
-    r = find_tmf(toy, solver, target=1.0, rel_tol=0.01, tmf0=0.5, augment=[aug])
-    assert r.converged and aug.updates == 3, r.message
-    assert abs(r.grf[2] - 1.0) <= 0.01
-    assert not any(x.step == "tmf trial 2" for x in recs)
-    landed = r.history[0][0]
-    assert r.tmf < landed * 0.97  # the 9 % of pushes taken back by the muscles (GRF / TMF ~ 0.8 here)
 
 
 def test_an_update_whose_increment_fails_is_retried_with_half_of_it():

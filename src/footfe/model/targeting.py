@@ -138,8 +138,8 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
         if log:
             log(f"TMF trial {k}: TMF = {reached:.1f} N -> vertical GRF = {grf[2]:.1f} N (target {target:.1f} N)")
         if abs(grf[2] - target) <= rel_tol * target and augment:
-            updates, unmet, reached = _settle(fm, solver, reached, muscle_scale, augment, max_updates, log, progress,
-                                              checkpoint, overlap_excess, target, rel_tol)
+            updates, unmet = _settle(fm, solver, reached, muscle_scale, augment, max_updates, log, progress, checkpoint,
+                                     overlap_excess)
             worst = max(c.max_excess() for c in augment)
             if unmet is not None:
                 warning, augment = unmet, None
@@ -172,42 +172,25 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
                            f"GRF target not reached within {max_trials} trials (last {grf[2]:.1f} N)")
 
 
-def _settle(fm, solver, tmf, muscle_scale, augment, n, log, progress, checkpoint, overlap_excess=None,
-            target: float | None = None, rel_tol: float = 0.01) -> tuple[int, str | None, float]:
-    """Augmented-Lagrangian updates at the landed TMF: up to ``n`` one-increment steps, each
-    updating the multipliers once (the contact refuses its converged iterate and Newton
-    re-converges), until no contribution exceeds its tolerance. With a ``target`` GRF each update
-    after the first also moves the TMF by the GRF / TMF ratio towards it: the updates stiffen the
-    joints and raise the GRF at a fixed TMF (coarse push-off: +1.8 % over four updates), which
-    otherwise took a whole second trial (4 increments, 14 iterations). An update whose increment
+def _settle(fm, solver, tmf, muscle_scale, augment, n, log, progress, checkpoint, overlap_excess=None) -> tuple[int, str | None]:
+    """Augmented-Lagrangian updates at a fixed TMF: up to ``n`` one-increment steps of no load
+    change, each updating the multipliers once (the contact refuses its converged iterate and
+    Newton re-converges), until no contribution exceeds its tolerance. An update whose increment
     fails is retried with half the update (the solver keeps the last converged state, the
     contacts their multipliers there), down to 1/8; past that the updates stop, the multipliers
-    frozen where they are. Returns the updates made, None when the tolerance was met (else what
-    was not) and the TMF reached."""
+    frozen where they are. Returns the updates made and None when the tolerance was met, else
+    what was not."""
     for c in augment:
         c.augment = True
-    w, done, step_tmf, off_target = 1.0, 0, tmf, False
+    w, done = 1.0, 0
     while done < n:
         contact = max(c.max_excess() for c in augment)
         overlap = overlap_excess(solver.u) if overlap_excess is not None and contact <= 1.0 else 0.0
         if contact <= 1.0 and overlap <= 1.0:
-            if not off_target:
-                break
-            # the last update moved the GRF off the target: one more step at the corrected TMF,
-            # with no update unless the load change asks for one (a second trial's few increments)
-            step = fm.step("augmentation: GRF", step_tmf, muscle_scale)
-            # one increment (the change is a few % of the load), cut back if need be
-            step = replace(step, incrementation=replace(step.incrementation, initial=1.0, maximum=1.0))
-            summ = solver.run_step(step)
-            if summ.converged:
-                tmf, off_target = step_tmf, False
-                if checkpoint:
-                    checkpoint(solver.u, tmf)
-                continue
-            break  # the state kept is the last converged one, off the target: the search goes on from it
+            break
         for c in augment:
             c.relaxation, c.force_augment = w, contact <= 1.0
-        step = fm.step(f"augmentation {done + 1}", step_tmf, muscle_scale)
+        step = fm.step(f"augmentation {done + 1}", tmf, muscle_scale)
         # one increment, no cutback: a cut-back increment would repeat the same update
         step = replace(step, incrementation=replace(step.incrementation, initial=1.0, maximum=1.0, minimum=1.0))
         summ = solver.run_step(step)
@@ -215,17 +198,11 @@ def _settle(fm, solver, tmf, muscle_scale, augment, n, log, progress, checkpoint
             c.force_augment = False
         if summ.converged:
             done += 1
-            tmf = step_tmf
-            grf_z = float(fm.grf(solver.reactions())[2])
+            rf = solver.reactions()
             if progress:
-                progress(solver.history[-1], tmf, grf_z)
+                progress(solver.history[-1], tmf, float(fm.grf(rf)[2]))
             if checkpoint:
                 checkpoint(solver.u, tmf)
-            if target is not None and grf_z > 0:
-                # the GRF / TMF ratio, not the local slope: GRF(TMF) is ~ proportional here, and the
-                # next update moves it again anyway (a few % at most: the joints' stiffening)
-                step_tmf = tmf * float(np.clip(target / grf_z, 0.95, 1.05))
-                off_target = abs(grf_z - target) > rel_tol * target
         elif w > 0.125:
             # kept for the updates after it too (a choice, not measured: a foot that could not take
             # one full update is taken to be near others it cannot take)
@@ -239,9 +216,9 @@ def _settle(fm, solver, tmf, muscle_scale, augment, n, log, progress, checkpoint
                 c.augment = False
             worst = max(c.max_excess() for c in augment)
             return done, (f"the bone-penetration tolerance is not met: the augmented-Lagrangian update {done + 1} at TMF "
-                          f"{step_tmf:.1f} N did not converge even at 1/8 ({summ.message}); the worst penetration is {worst:.2f} x "
-                          "the tolerance, its multipliers frozen there"), tmf
-    return done, None, tmf
+                          f"{tmf:.1f} N did not converge even at 1/8 ({summ.message}); the worst penetration is {worst:.2f} x "
+                          "the tolerance, its multipliers frozen there")
+    return done, None
 
 
 def _landing(points: list[tuple[float, float]], target: float) -> float | None:
