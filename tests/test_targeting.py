@@ -205,14 +205,16 @@ class _Augmented:
     update (a refusal of a converged iterate while ``augment`` is on) divides by 3, taking effect
     when the increment is accepted (as NodeToSurface.max_excess)."""
 
-    def __init__(self, n_dof, excess=20.0, fail_full_update=False, fail_always=False):
+    def __init__(self, n_dof, excess=20.0, fail_full_update=False, fail_always=False, fail_once=False):
         self.n_dof, self.excess, self.augment, self.updates = n_dof, excess, False, 0
         self.relaxation, self.fail, self.fail_always, self._pending = 1.0, fail_full_update, fail_always, None
         self.force_augment = False
+        self.fail_once, self._failed = fail_once, False  # the first update's first attempt fails, its retry not
 
     def evaluate(self, u, tangent=True):
         f = np.zeros(self.n_dof)
-        if self._pending is not None and ((self.fail and self.relaxation == 1.0) or self.fail_always):
+        once = self.fail_once and not self._failed
+        if self._pending is not None and ((self.fail and self.relaxation == 1.0) or self.fail_always or once):
             f[-3:] = 1e6  # a full update this model cannot take: it turns the block inside out
         return f, None, True
 
@@ -220,6 +222,8 @@ class _Augmented:
         return self.excess
 
     def begin_increment(self, u):
+        if self._pending is not None and self.fail_once:
+            self._failed = True  # the attempt with an update pending did not converge: this is its retry
         self._pending = None
 
     def check_iteration(self):
@@ -264,6 +268,20 @@ def test_an_update_whose_increment_fails_is_retried_with_half_of_it():
     assert any("retried with 0.5 of the update" in m for m in msgs), msgs
 
 
+def test_an_update_that_fails_once_is_retried_whole_before_it_is_halved():
+    """The retry starts from the converged increment's contact facets, so an update that failed
+    for a renewal Newton could not follow converges when retried as it was: it stays whole, and
+    so do the updates after it (halved at once, the coarse foot crept through 8 updates)."""
+    toy = _Toy(initial_increment=0.05)
+    aug = _Augmented(3 * len(toy.model.nodes), fail_once=True)
+    msgs = []
+    solver = NewtonSolver(toy.model, SolverOptions(), contributions=[aug])
+    r = find_tmf(toy, solver, target=1.0, rel_tol=0.01, tmf0=0.5, augment=[aug], log=msgs.append)
+    assert r.converged and aug._failed, r.message
+    assert aug.relaxation == 1.0 and aug.updates == 3 and aug.excess <= 1.0
+    assert sum("retried with 1 of the update" in m for m in msgs) == 1, msgs
+
+
 def test_a_settling_that_cannot_converge_keeps_the_landed_state_and_says_so():
     """Past 1/8 of an update the settling stops: the case keeps its last converged state (on the
     target), the multipliers frozen, and its message says the tolerance is not met."""
@@ -275,7 +293,7 @@ def test_a_settling_that_cannot_converge_keeps_the_landed_state_and_says_so():
     assert r.converged and abs(r.grf[2] - 1.0) <= 0.01
     assert "tolerance is not met" in r.message and "2.00 x the tolerance" in r.message, r.message
     assert aug.augment is False and aug.updates == 0
-    assert sum("retried with" in m for m in msgs) == 3  # 1/2, 1/4, 1/8
+    assert sum("retried with" in m for m in msgs) == 4  # the same update once, then 1/2, 1/4, 1/8
 
 
 def test_an_overlap_over_the_tolerance_earns_updates_the_contact_points_do_not_ask_for():

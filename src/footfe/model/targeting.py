@@ -176,13 +176,13 @@ def _settle(fm, solver, tmf, muscle_scale, augment, n, log, progress, checkpoint
     """Augmented-Lagrangian updates at a fixed TMF: up to ``n`` one-increment steps of no load
     change, each updating the multipliers once (the contact refuses its converged iterate and
     Newton re-converges), until no contribution exceeds its tolerance. An update whose increment
-    fails is retried with half the update (the solver keeps the last converged state, the
-    contacts their multipliers there), down to 1/8; past that the updates stop, the multipliers
-    frozen where they are. Returns the updates made and None when the tolerance was met, else
-    what was not."""
+    fails is retried (the solver keeps the last converged state, the contacts their multipliers
+    there): once as it was, then with half the update, down to 1/8; past that the updates stop,
+    the multipliers frozen where they are. Returns the updates made and None when the tolerance
+    was met, else what was not."""
     for c in augment:
         c.augment = True
-    w, done = 1.0, 0
+    w, done, retried = 1.0, 0, False
     while done < n:
         contact = max(c.max_excess() for c in augment)
         overlap = overlap_excess(solver.u) if overlap_excess is not None and contact <= 1.0 else 0.0
@@ -197,12 +197,21 @@ def _settle(fm, solver, tmf, muscle_scale, augment, n, log, progress, checkpoint
         for c in augment:
             c.force_augment = False
         if summ.converged:
-            done += 1
+            done, retried = done + 1, False
             rf = solver.reactions()
             if progress:
                 progress(solver.history[-1], tmf, float(fm.grf(rf)[2]))
             if checkpoint:
                 checkpoint(solver.u, tmf)
+        elif not retried:
+            # first the same update again: the retry starts from the converged increment's contact
+            # facets (NodeToSurface.begin_increment), and a renewal Newton could not follow, not the
+            # update, is what failed on the foot (session 18's MTP 2 node: the retry converged in 6
+            # iterations). Halved at once, the rest of the updates crept at 1/2: 8 updates, worst
+            # 0.91 x the tolerance, where 3-4 full ones met it
+            retried = True
+            if log:
+                log(f"augmentation {done + 1} did not converge ({summ.message}); retried with {w:g} of the update")
         elif w > 0.125:
             # kept for the updates after it too (a choice, not measured: a foot that could not take
             # one full update is taken to be near others it cannot take)
