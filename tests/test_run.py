@@ -152,9 +152,10 @@ def _case(run_dir, name):
 
 def test_a_loaded_case_resumes_from_its_checkpoint(pushoff_dir, tmp_path):
     """`footfe run --resume` from the baseline's last checkpoint (the loaded foot at the target,
-    with its contact history) goes on where the run stopped: one landing of a few iterations at
-    the same TMF. Without the history (before session 19) the skin's stick anchors restarted
-    under load and the first increment failed at every cutback (441 N of residual)."""
+    with its contact history) goes on where the run stopped: on the target already, it is not
+    solved again, and its results are those of the run. Without the history (before session 19)
+    the skin's stick anchors restarted under load and the first increment failed at every
+    cutback (441 N of residual)."""
     import shutil
 
     d = tmp_path / "resumed"
@@ -168,8 +169,13 @@ def test_a_loaded_case_resumes_from_its_checkpoint(pushoff_dir, tmp_path):
     s, before = _case(d, "baseline"), _case(pushoff_dir, "baseline")
     assert s["converged"], s["message"]
     assert s["grf_N"]["vertical"] == pytest.approx(TARGET, rel=0.01)
-    assert s["tmf_N"] == pytest.approx(before["tmf_N"], rel=0.01)
-    assert s["solver_statistics"]["iterations"] <= 12, s["solver_statistics"]  # a penetration-free baseline: 5
+    assert s["tmf_N"] == pytest.approx(before["tmf_N"], rel=1e-9)
+    assert s["solver_statistics"]["iterations"] == 0, s["solver_statistics"]  # before: 4 increments of no load, 15
+    # the restored state is the run's own: the same ground reaction and peak pressures
+    assert s["grf_N"]["vertical"] == pytest.approx(before["grf_N"]["vertical"], rel=1e-6)
+    for region in ("MTH2", "hallux"):
+        assert s["plantar_regions"][region]["peak_pressure_kPa"] == pytest.approx(
+            before["plantar_regions"][region]["peak_pressure_kPa"], rel=1e-6)
 
 
 def test_pushoff_reaches_the_target_grf_in_equilibrium_with_tension_only_members(pushoff_dir):

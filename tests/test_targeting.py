@@ -325,3 +325,19 @@ def test_a_resumed_search_from_a_state_past_the_target_unloads_on_its_first_incr
     r = find_tmf(toy, resumed, target=1.0, rel_tol=0.01, tmf0=t1, progress=lambda rec, tmf, g: loads.append(tmf))
     assert r.converged and abs(r.grf[2] - 1.0) <= 0.01, r.message
     assert loads[0] < t1 * (1 - 1e-6) and r.tmf < t1  # before: loads[0] == t1, a step of no load
+
+
+def test_a_resumed_state_already_on_the_target_is_not_solved_again():
+    """Resumed at a state within the tolerance with its own TMF as the guess (a run stopped after
+    its last increment), the search has nothing to do: no increment (a trial of no load re-solved
+    the coarse push-off's baseline in 4 increments, 15 iterations)."""
+    toy = _Toy(initial_increment=0.05)
+    solver = NewtonSolver(toy.model, SolverOptions())
+    first = find_tmf(toy, solver, target=1.0, rel_tol=0.01, tmf0=0.5)
+    assert first.converged
+    recs = []
+    resumed = NewtonSolver(toy.model, SolverOptions(), u0=solver.u.copy(), on_increment=recs.append)
+    resumed.f_prev = toy.loads(first.tmf).vector(toy.model.n_dof)
+    r = find_tmf(toy, resumed, target=1.0, rel_tol=0.01, tmf0=first.tmf)
+    assert r.converged and not recs and r.tmf == pytest.approx(first.tmf)
+    assert r.grf[2] == pytest.approx(first.grf[2], rel=1e-6)

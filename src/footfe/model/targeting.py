@@ -79,6 +79,13 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
         # has no ratio to trust, and with the ratio of a GRF of 0 the trial had no span at all
         # (an initial increment of 1e-17 refused).
         tmf = now * target / hist[0][1] if hist[0][1] > 0.01 * target else max(THESIS_TMF * 0.5, 2.0 * now)
+    elif now > 0 and abs(tmf - now) <= 1e-9 * now and (
+            not augment or (max(c.max_excess() for c in augment) <= 1.0
+                            and (overlap_excess is None or overlap_excess(solver.u) <= 1.0))):
+        # a resumed state already on the target (a run stopped after its last increment, or one
+        # resumed to be written again): nothing to solve. A trial of no load re-solved it in 4
+        # increments, 15 iterations (the coarse push-off's baseline)
+        return TargetingResult(now, grf, True, [], f"GRF within {rel_tol:.1%} at the resumed state")
     points = list(hist)  # (TMF, GRF_z) at every converged increment
     warning = ""  # a settling that could not meet its tolerance
     carried = None  # size (N of TMF) of the increments the last trial ended on
