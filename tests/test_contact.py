@@ -476,9 +476,10 @@ def _edge_model():
 
 
 def test_a_retried_increment_starts_from_the_facets_of_the_last_converged_one():
-    """An increment that did not converge is retried from the same converged state: its renewal
-    is not repeated (a renewal Newton could not follow would fail at every increment size), the
-    retry takes up the facets and points off that the converged increment had."""
+    """An increment that did not converge is retried from the same converged state. With
+    ``hold_on_retry`` (steps at an unchanged load) the retry does not repeat the renewal (one
+    Newton could not follow would fail at every increment size) but takes up the facets and
+    points off that the converged increment had; a loading increment's retry renews again."""
     m, c, n_lo = _edge_model()
     c.begin_increment(np.zeros(m.n_dof))
     c.accept_increment(np.zeros(m.n_dof))
@@ -487,7 +488,11 @@ def test_a_retried_increment_starts_from_the_facets_of_the_last_converged_one():
     u[n_lo:, 0] = 0.2  # the edge column 0.8 facets past: renewed off
     c.begin_increment(u.ravel())
     assert (c.off != conv[1]).any()  # the premise: the renewal changed something
-    c.begin_increment(u.ravel())  # no accept_increment: a retry
+    renewed = (c.small[0].copy(), c.off.copy())
+    c.begin_increment(u.ravel())  # no accept_increment: a retry of a loading increment renews again
+    assert np.array_equal(c.small[0], renewed[0]) and np.array_equal(c.off, renewed[1])
+    c.hold_on_retry = True  # a step at the same load (the push-off's multiplier updates)
+    c.begin_increment(u.ravel())
     assert np.array_equal(c.small[0], conv[0]) and np.array_equal(c.off, conv[1])
     c.accept_increment(u.ravel())
     c.begin_increment(u.ravel())  # after a converged increment the renewal happens again

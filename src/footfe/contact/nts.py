@@ -474,6 +474,9 @@ class NodeToSurface:
         self.force_augment = False
         #: whether the last increment begun converged (else the next begin_increment is its retry)
         self._accepted = True
+        #: set by a caller whose steps keep the load (footfe.model.targeting._settle): a retry then
+        #: starts from the converged increment's facets instead of renewing them
+        self.hold_on_retry = False
         self._small_conv, self._off_conv = self.small, self.off
         self._start_tri, self._start_bary = self.anchor_tri.copy(), self.anchor_bary.copy()
         self._status_check = self.status_conv.copy()
@@ -674,13 +677,19 @@ class NodeToSurface:
 
     def begin_increment(self, u_conv):
         if self.small is not None and self.pair.renew_each_increment:
-            if not self._accepted:
-                # a retry of an increment that did not converge: it starts again from the facets the
-                # last converged increment had, so the retry starts in that equilibrium (a renewal
-                # that Newton could not follow fails at every increment size: the state is the same)
+            renew = True
+            if not self._accepted and self.hold_on_retry:
+                # a retry at an unchanged load (the push-off's multiplier updates) starts again from
+                # the facets the last converged increment had, so it starts in that equilibrium (a
+                # renewal Newton could not follow fails at every increment size: the state is the
+                # same). Loading increments renew on retry too: held facets there let the penetration-
+                # free toe case's cut-back increments converge, but each next renewal inverted a
+                # calcaneal element again and the increments shrank to nothing
                 self.small, self.off = self._small_conv, self._off_conv
-            else:
+                renew = False
+            elif self._accepted:
                 self._small_conv, self._off_conv = self.small, self.off
+            if renew:
                 x = self.model.nodes + np.asarray(u_conv).reshape(-1, 3)
                 pr, held = self._search(x, self._points(x)), self.small
                 ok = pr.tri >= 0  # a point off every master facet keeps the facet it had
@@ -947,6 +956,7 @@ class TwoPass:
     augment = _on_both_passes("augment")
     force_augment = _on_both_passes("force_augment")
     relaxation = _on_both_passes("relaxation")
+    hold_on_retry = _on_both_passes("hold_on_retry")
 
     def max_excess(self) -> float:
         return max(c.max_excess() for c in self.passes)

@@ -189,6 +189,17 @@ def _settle(fm, solver, tmf, muscle_scale, augment, n, log, progress, checkpoint
     was met, else what was not."""
     for c in augment:
         c.augment = True
+    held = [c for c in augment if hasattr(c, "hold_on_retry")]
+    for c in held:
+        c.hold_on_retry = True
+    try:
+        return _update_multipliers(fm, solver, tmf, muscle_scale, augment, n, log, progress, checkpoint, overlap_excess)
+    finally:
+        for c in held:
+            c.hold_on_retry = False
+
+
+def _update_multipliers(fm, solver, tmf, muscle_scale, augment, n, log, progress, checkpoint, overlap_excess):
     w, done, retried = 1.0, 0, False
     while done < n:
         contact = max(c.max_excess() for c in augment)
