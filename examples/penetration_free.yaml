@@ -15,7 +15,7 @@
 #   relaxation (an MTP 2 contact point cycling at 2.4 N): the case kept its penalty state (worst
 #   0.49 mm) and said the tolerance was not met. So these are not the defaults yet.
 #   Session 19: that failure was the contact facets' renewal at the update's start, not the update;
-#   a retried increment now starts from the converged facets (there the retry converged in 6
+#   a retried update now starts from the converged facets (there the retry converged in 6
 #   iterations). The baseline alone, final code: 4 min 06 s, 1.63 GB, TMF 4621.5 N, 4 updates,
 #   worst 0.14 mm. Still over the main job's 3 minutes, and one talar node under the plafond's rim
 #   carries 465 N at 1.9 GPa, so not the default yet either.
