@@ -163,9 +163,10 @@ class SolverConfig(_Strict):
         "(ANSYS's force criterion, 0.5 % there too): a skin point cycling on the stick/slip boundary "
         "leaves ~0.1 N that ABAQUS's 0.02 q (~0.01 N here) never accepts; null: ABAQUS's criteria only"))
     max_iterations: int = Field(16, ge=2, description=(
-        "Newton iterations before an increment is cut back (ABAQUS's I_C, 16): with the consistent "
-        "friction tangent the push-off's increments converge in 3-11, and one that has not by 16 "
-        "was cycling (measured: residual 0.3-2 N from iteration 3 to 25)"))
+        "Newton iterations before an increment is cut back (ABAQUS's I_C, 16): the push-off's increments "
+        "converge in 5-10 at coarse and 7-14 at standard (session 20, symmetric friction tangent; the "
+        "stabilised first increment takes 16-23 over its stages), and one that had not by 16 was cycling "
+        "(measured: residual 0.3-2 N from iteration 3 to 25)"))
     divergence_checks: int = Field(3, ge=1, description="consecutive residual increases taken as divergence")
     max_correction: float | None = Field(2.0, gt=0, description=(
         "mm: a Newton correction moving any DOF further is scaled down to this before the line search; "
