@@ -197,11 +197,11 @@ class _LaggedSpring:
         return self.c * u, None, True
 
 
-def _slow_cube(opts):
+def _slow_cube(opts, incrementation=None):
     nodes, tets, mat = _cube(cells=2)
     z0, z1 = faces(nodes, 2, 0.0), faces(nodes, 2, 1.0)
     st = Step("s", Boundary.fixed(np.repeat(z0, 3), np.tile([0, 1, 2], len(z0))),
-              NodalLoads(3 * z1 + 2, np.full(len(z1), -0.5)), Incrementation(1.0, 1.0, 0.5, 1.0))
+              NodalLoads(3 * z1 + 2, np.full(len(z1), -0.5)), incrementation or Incrementation(1.0, 1.0, 0.5, 1.0))
     model = Model(nodes, [SolidBlock("c", tets, mat)], steps=[st])
     recs = []
     sol = solve(model, opts, contributions=[_LaggedSpring(10.0)], on_increment=recs.append)
@@ -252,6 +252,42 @@ def test_force_norm_criterion_accepts_a_slow_increment_only_once_settled_and_wit
     # and the state it accepts is the solution to about the tolerance
     err = np.abs(sol.u - exact.u).max() / np.abs(exact.u).max()
     assert err < 2e-2, err
+
+
+def test_force_norm_after_accepts_a_steps_intermediate_increments_early_but_its_last_only_once_settled():
+    """Two increments of a slowly (linearly) converging cube: with force_norm_after the first may
+    be accepted by the force criterion from that iteration on, the second, whose state the step
+    reports, not before slow_after (9), and it ends where the exact solution is."""
+    two = Incrementation(0.5, 1.0, 0.5, 0.5)
+    strict = dict(residual_tol=1e-10, residual_tol_slow=1e-10, displacement_tol=1e-10)
+    exact, _ = _slow_cube(SolverOptions(**strict, max_iterations=80), two)
+    late, late_recs = _slow_cube(SolverOptions(**strict, max_iterations=14, force_norm_tol=3e-2), two)
+    early, recs = _slow_cube(SolverOptions(**strict, max_iterations=14, force_norm_tol=3e-2, force_norm_after=2), two)
+    assert exact.converged and late.converged and early.converged and len(recs) == len(late_recs) == 2
+    assert 2 < recs[0].iterations <= 9 < late_recs[0].iterations
+    assert "force-norm criterion" in recs[0].reason
+    ratios = recs[0].force_ratios  # ||R|| / ||loads and reactions||, one per iteration
+    assert len(ratios) == recs[0].iterations and ratios[-1] <= 3e-2 < min(ratios[:-1])
+    assert recs[1].iterations > 9 and "force-norm criterion" in recs[1].reason
+    err = np.abs(early.u - exact.u).max() / np.abs(exact.u).max()
+    assert err < 1e-3, err  # measured 2.1e-4 (4.8e-5 with both increments accepted at iteration 10)
+
+
+def test_growth_after_sets_how_many_easy_increments_in_a_row_grow_the_next():
+    """A linear cube converges at once: every increment is easy, so with growth_after = 1 each one
+    is 1.5 x the last (0.1, 0.15, 0.225, ...), with ABAQUS's 2 every second one."""
+    nodes, tets, mat = _cube(cells=2)
+    z0, z1 = faces(nodes, 2, 0.0), faces(nodes, 2, 1.0)
+    st = Step("s", Boundary.fixed(np.repeat(z0, 3), np.tile([0, 1, 2], len(z0))),
+              NodalLoads(3 * z1 + 2, np.full(len(z1), -1e-3)), Incrementation(0.1, 1.0, 1e-3, 1.0))
+    model = Model(nodes, [SolidBlock("c", tets, mat)], steps=[st])
+    sizes = {}
+    for after in (1, 2):
+        recs = []
+        assert solve(model, SolverOptions(growth_after=after), on_increment=recs.append).converged
+        sizes[after] = [r.dt for r in recs]
+    assert sizes[1][:4] == pytest.approx([0.1, 0.15, 0.225, 0.3375])
+    assert sizes[2][:5] == pytest.approx([0.1, 0.1, 0.15, 0.15, 0.225])
 
 
 def test_stabilised_first_increment_ends_at_the_exact_equilibrium_of_a_mechanism():

@@ -162,6 +162,9 @@ class SolverConfig(_Strict):
         "after 9 iterations an increment is also accepted when ||R||_2 <= this x ||loads and reactions||_2 "
         "(ANSYS's force criterion, 0.5 % there too): a skin point cycling on the stick/slip boundary "
         "leaves ~0.1 N that ABAQUS's 0.02 q (~0.01 N here) never accepts; null: ABAQUS's criteria only"))
+    force_norm_after: int | None = Field(None, ge=1, description=(
+        "the iteration after which force_norm_tol may accept an increment that is not the last of its TMF "
+        "trial (the last, whose state is reported, and the augmentation updates keep 9); null: 9"))
     max_iterations: int = Field(16, ge=2, description=(
         "Newton iterations before an increment is cut back (ABAQUS's I_C, 16): the push-off's increments "
         "converge in 5-10 at coarse and 7-14 at standard (session 20, symmetric friction tangent; the "
@@ -174,7 +177,8 @@ class SolverConfig(_Strict):
         "iteration after a converged increment sent the coarse foot's navicular 37 mm (tissue 114 mm), "
         "inverting tissue at any increment size: the toe-flexors-off case stalled at 1.07 kN of TMF on one "
         "mesh (session 18); limited to 2 mm it converged there with no cutback"))
-    easy_iterations: int = Field(12, ge=1, description="increments converging in at most this many iterations (twice in a row) grow x1.5")
+    easy_iterations: int = Field(12, ge=1, description="increments converging in at most this many iterations (growth_after in a row) grow x1.5")
+    growth_after: int = Field(2, ge=1, description="easy increments in a row before the next one grows x1.5 (ABAQUS: 2)")
     initial_increment: float | None = Field(None, gt=0, le=1, description=(
         "first increment of each TMF trial, fraction of the step to its guess; null: 0.2 at coarse (238 N of TMF: "
         "on two meshes, both cases, 454 Newton iterations in all instead of 534 with 0.05; 0.4 failed its "

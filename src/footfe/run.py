@@ -317,8 +317,8 @@ def solver_options(cfg: Config):
 
     c = cfg.solver
     return SolverOptions(residual_tol=c.residual_tol, displacement_tol=c.displacement_tol,
-                         force_norm_tol=c.force_norm_tol, max_iterations=c.max_iterations,
-                         divergence_checks=c.divergence_checks, easy_iterations=c.easy_iterations,
+                         force_norm_tol=c.force_norm_tol, force_norm_after=c.force_norm_after, max_iterations=c.max_iterations,
+                         divergence_checks=c.divergence_checks, easy_iterations=c.easy_iterations, growth_after=c.growth_after,
                          max_correction=c.max_correction,
                          backend=c.backend, technique=c.technique, reform_kernel=c.reform_kernel,
                          n_threads=c.threads, stabilize=c.stabilize,
@@ -388,10 +388,12 @@ def run(cfg: Config, out: Path | None = None, resume: bool = False, overwrite: b
             # a converged increment is reported by the targeting's monitor, with its TMF and GRF
             if rec.converged and tmf is None:
                 return
-            r = f"{rec.residuals[-1]:.2e}" if rec.residuals else "-"
+            r = f"{rec.residuals[-1]:.2e} N" if rec.residuals else "-"
+            if rec.force_ratios and np.isfinite(rec.force_ratios[-1]):
+                r += f", ||R||/||F|| {rec.force_ratios[-1]:.1e}"
             load = f"TMF {tmf:.1f} N, GRF {grf_z:.1f} N" if tmf is not None else f"step time {rec.time:.3f}"
             log(f"  [{name}] {rec.step}: inc {rec.increment} {load} (dt {rec.dt:.3g}) "
-                f"iter {rec.iterations} |R|max {r} N" + (f"  ({rec.reason[:120]})" if rec.converged and rec.reason else "")
+                f"iter {rec.iterations} |R|max {r}" + (f"  ({rec.reason[:120]})" if rec.converged and rec.reason else "")
                 + ("" if rec.converged else f"  cutback: {rec.reason}"))
 
         solver = NewtonSolver(fm.model, opts, contributions=fm.contributions(), u0=u0, on_increment=progress)
@@ -425,7 +427,8 @@ def run(cfg: Config, out: Path | None = None, resume: bool = False, overwrite: b
             sol.message = result.message
         summary = case_summary(fm, solver, result, case, cfg, wall)
         summary["convergence"] = [{"step": r.step, "increment": r.increment, "time": r.time, "dt": r.dt,
-                                   "converged": r.converged, "residuals_N": r.residuals} for r in solver.history]
+                                   "converged": r.converged, "residuals_N": r.residuals,
+                                   "force_ratios": r.force_ratios} for r in solver.history]
         write_plantar_outputs(fm, solver, cdir, cfg)
         if measured is not None:
             summary["measured_comparison"] = measured_comparison(cdir, measured, mp, log)

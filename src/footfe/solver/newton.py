@@ -58,6 +58,12 @@ class SolverOptions:
     # contact-stop kink leaves (measured on the foot: 0.05-0.16 N at one plantar node, period 3-6,
     # while ABAQUS's 0.02 q is 0.004-0.011 N and ||F_ref|| ~ 100 N)
     force_norm_tol: float | None = None
+    # the iteration after which the force criterion may accept an increment that is not its step's
+    # last (None: slow_after, as for the last). A step's intermediate increments only carry the
+    # path to its end, where the state reported is accepted as before; on the standard foot most
+    # increments sat at ||R|| ~ 1e-3 ||F_ref|| from iteration 5-6 on while one point cycled on a
+    # friction kink, and spent 4-8 more iterations there before slow_after let the criterion in
+    force_norm_after: int | None = None
     displacement_tol: float = 1e-2  # ABAQUS C_n^alpha
     max_iterations: int = 16
     # mm: a Newton correction moving any DOF further than this is scaled down to it before the line
@@ -71,6 +77,7 @@ class SolverOptions:
     divergence_checks: int = 2  # consecutive residual increases that count as divergence (ABAQUS: 2)
     easy_iterations: int = 5
     growth: float = 1.5
+    growth_after: int = 2  # easy increments in a row before the next grows (ABAQUS: 2)
     stretch: float = 0.25  # an increment leaving less than this x itself of the step takes the rest too
     cutback: float = 0.25
     line_search: bool = True
@@ -143,6 +150,9 @@ class IncrementRecord:
     corrections: list[float] = field(default_factory=list)
     reason: str = ""
     residual_nodes: list[int] = field(default_factory=list)  # node of the largest residual per iteration
+    # ||R_free||_2 / ||loads and reactions||_2 per iteration (the force-norm criterion's ratio; nan
+    # where the increment has no loads or reactions)
+    force_ratios: list[float] = field(default_factory=list)
 
 
 @dataclass
@@ -462,6 +472,8 @@ class NewtonSolver:
             flux = np.union1d(dofs_c, np.flatnonzero(f_ext))
             lsc = opt.line_search_on_cutback
             opt_i = (replace(opt, line_search=True) if damped is not None and (lsc is None or damped < lsc) else opt)
+            if t + dt >= T_stop * (1 - 1e-12):
+                opt_i = replace(opt_i, force_norm_after=None)  # the step's last: the state it reports
             if opt.stabilize is not None and not any(r.converged for r in self.history):
                 u_new, ok, f_new = self._stabilised_increment(part, u, f_ext, dofs_c, uc_target, q_hist, rec, flux, opt)
             else:
@@ -488,7 +500,7 @@ class NewtonSolver:
                         "is the last converged one; the model is crawling (a contact cycling or stiffening, "
                         "crushed elements: see the residual history), so reduce the load or refine the mesh")
                     break
-                if easy_streak >= 2:
+                if easy_streak >= opt.growth_after:
                     dt *= opt.growth
                     easy_streak = 0
                 if monitor is not None:
@@ -553,6 +565,7 @@ class NewtonSolver:
                     rec.iterations += rec2.iterations
                     rec.residuals += rec2.residuals
                     rec.corrections += rec2.corrections
+                    rec.force_ratios += rec2.force_ratios
                     if not ok:
                         break
                 if ok:
@@ -709,9 +722,12 @@ def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt,
         res_ok = r_max <= tol * q
         settled = it > opt.slow_after
         by_norm = ""
-        if settled and not res_ok and opt.force_norm_tol is not None and flux is not None and len(flux):
-            r2, f2 = float(np.linalg.norm(R[free])), float(np.linalg.norm(f_int[flux]))
+        r2, f2 = float(np.linalg.norm(R[free])), (float(np.linalg.norm(f_int[flux])) if flux is not None and len(flux) else 0.0)
+        rec.force_ratios.append(r2 / f2 if f2 > 0 else float("nan"))
+        norm_from = opt.slow_after if opt.force_norm_after is None else opt.force_norm_after
+        if it > norm_from and not res_ok and opt.force_norm_tol is not None and f2 > 0:
             res_ok = r2 <= opt.force_norm_tol * f2
+            settled = settled or res_ok  # the force criterion needs no small correction (ANSYS's alone)
             by_norm = f"accepted by the force-norm criterion (||R|| {r2:.3g} N <= {opt.force_norm_tol:g} x {f2:.3g} N)" if res_ok else ""
         # a node cycling between two near-equilibria (a contact point at a facet edge or stick/slip
         # boundary) keeps the correction large while the residual dips inside the tolerance once
