@@ -428,7 +428,9 @@ def run(cfg: Config, out: Path | None = None, resume: bool = False, overwrite: b
         summary = case_summary(fm, solver, result, case, cfg, wall)
         summary["convergence"] = [{"step": r.step, "increment": r.increment, "time": r.time, "dt": r.dt,
                                    "converged": r.converged, "residuals_N": r.residuals,
-                                   "force_ratios": r.force_ratios} for r in solver.history]
+                                   "force_ratios": r.force_ratios, "corrections_mm": r.corrections,
+                                   "line_steps": r.line_steps, "correction_scales": r.correction_scales}
+                                  for r in solver.history]
         write_plantar_outputs(fm, solver, cdir, cfg)
         if measured is not None:
             summary["measured_comparison"] = measured_comparison(cdir, measured, mp, log)

@@ -147,7 +147,11 @@ class IncrementRecord:
     iterations: int
     converged: bool
     residuals: list[float] = field(default_factory=list)  # max |R_free| per iteration
-    corrections: list[float] = field(default_factory=list)
+    corrections: list[float] = field(default_factory=list)  # max |applied correction| per iteration, mm
+    # per iteration: the line search's step and the max_correction scaling (1: the full Newton
+    # correction), as ABAQUS's message file reports them
+    line_steps: list[float] = field(default_factory=list)
+    correction_scales: list[float] = field(default_factory=list)
     reason: str = ""
     residual_nodes: list[int] = field(default_factory=list)  # node of the largest residual per iteration
     # ||R_free||_2 / ||loads and reactions||_2 per iteration (the force-norm criterion's ratio; nan
@@ -566,6 +570,9 @@ class NewtonSolver:
                     rec.residuals += rec2.residuals
                     rec.corrections += rec2.corrections
                     rec.force_ratios += rec2.force_ratios
+                    rec.residual_nodes += rec2.residual_nodes
+                    rec.line_steps += rec2.line_steps
+                    rec.correction_scales += rec2.correction_scales
                     if not ok:
                         break
                 if ok:
@@ -677,10 +684,12 @@ def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt,
             rec.reason = f"iteration {it}: {exc}"
             return u_conv, False, None
         reform = False
+        scale = 1.0
         if opt.max_correction is not None and len(delta):
             big = float(np.abs(delta).max())
             if big > opt.max_correction:
-                delta = delta * (opt.max_correction / big)
+                scale = opt.max_correction / big
+                delta = delta * scale
         step_u = u.copy()
         try:
             # the first iteration of an increment with prescribed motion starts from a state whose
@@ -713,6 +722,8 @@ def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt,
         q = np.mean([*q_hist, _force_scale(f_int, flux, system.asm)])
         rec.residuals.append(r_max)
         rec.corrections.append(c_max)
+        rec.line_steps.append(float(s))
+        rec.correction_scales.append(scale)
         rec.residual_nodes.append(int(free[worst]) // 3 if len(free) else -1)
         if not np.isfinite(r_max):
             rec.reason = f"iteration {it}: non-finite residual"
