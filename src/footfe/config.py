@@ -159,7 +159,8 @@ class SolverConfig(_Strict):
     residual_tol: float = Field(5e-3, gt=0)
     displacement_tol: float = Field(1e-2, gt=0)
     force_norm_tol: float | None = Field(5e-3, gt=0, lt=0.1, description=(
-        "after 9 iterations an increment is also accepted when ||R||_2 <= this x ||loads and reactions||_2 "
+        "after 9 iterations (force_norm_after for a trial's intermediate increments) an increment is also "
+        "accepted when ||R||_2 <= this x ||loads and reactions||_2 "
         "(ANSYS's force criterion, 0.5 % there too): a skin point cycling on the stick/slip boundary "
         "leaves ~0.1 N that ABAQUS's 0.02 q (~0.01 N here) never accepts; null: ABAQUS's criteria only"))
     force_norm_after: int | None = Field(4, ge=1, description=(
