@@ -273,6 +273,34 @@ def test_force_norm_after_accepts_a_steps_intermediate_increments_early_but_its_
     assert err < 1e-3, err  # measured 2.1e-4 (4.8e-5 with both increments accepted at iteration 10)
 
 
+def test_a_step_its_monitor_ends_on_an_early_accepted_increment_iterates_that_state_to_the_final_criteria():
+    """The monitor stops the step after its first increment, which the force criterion took early
+    (it was not known to be the last): the step iterates on at the same load until a last
+    increment's criteria hold, so what it reports is not an early-accepted state."""
+    from footfe.solver.newton import NewtonSolver
+
+    nodes, tets, mat = _cube(cells=2)
+    z0, z1 = faces(nodes, 2, 0.0), faces(nodes, 2, 1.0)
+    half = Step("s", Boundary.fixed(np.repeat(z0, 3), np.tile([0, 1, 2], len(z0))),
+                NodalLoads(3 * z1 + 2, np.full(len(z1), -0.25)), Incrementation(1.0, 1.0, 0.5, 1.0))
+    strict = dict(residual_tol=1e-10, residual_tol_slow=1e-10, displacement_tol=1e-10)
+    exact = solve(Model(nodes, [SolidBlock("c", tets, mat)], steps=[half]), SolverOptions(**strict, max_iterations=80),
+                  contributions=[_LaggedSpring(10.0)])
+    model = Model(nodes, [SolidBlock("c", tets, mat)], steps=[])
+    full = Step("s", half.boundary, NodalLoads(3 * z1 + 2, np.full(len(z1), -0.5)), Incrementation(0.5, 1.0, 0.5, 0.5))
+    solver = NewtonSolver(model, SolverOptions(**strict, max_iterations=14, force_norm_tol=3e-2, force_norm_after=2),
+                          contributions=[_LaggedSpring(10.0)])
+    seen = []  # the state the monitor saw: the early-accepted one
+    summ = solver.run_step(full, monitor=lambda t, rf, u: seen.append(u.reshape(-1, 3).copy()) or t)  # "there"
+    first, last = solver.history[0], solver.history[-1]
+    assert summ.converged and first.early and first.iterations <= 9
+    assert len(solver.history) == 2 and last.dt == 0.0 and last.converged and not last.early
+    assert summ.iterations == first.iterations + last.iterations
+    assert summ.time_reached == pytest.approx(0.5)
+    err, early_err = (np.abs(v - exact.u).max() / np.abs(exact.u).max() for v in (solver.u.reshape(-1, 3), seen[0]))
+    assert err < 1e-3 and early_err > 10 * err, (err, early_err)  # measured 1.6e-4 and 7.9e-3
+
+
 def test_growth_after_sets_how_many_easy_increments_in_a_row_grow_the_next():
     """A linear cube converges at once: every increment is easy, so with growth_after = 1 each one
     is 1.5 x the last (0.1, 0.15, 0.225, ...), with ABAQUS's 2 every second one."""

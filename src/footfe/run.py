@@ -386,7 +386,7 @@ def run(cfg: Config, out: Path | None = None, resume: bool = False, overwrite: b
 
         def progress(rec, tmf=None, grf_z=None, name=case.name):
             # a converged increment is reported by the targeting's monitor, with its TMF and GRF
-            if rec.converged and tmf is None:
+            if rec.converged and tmf is None and rec.dt > 0:  # (dt 0: a step's last state iterated on)
                 return
             r = f"{rec.residuals[-1]:.2e} N" if rec.residuals else "-"
             if rec.force_ratios and np.isfinite(rec.force_ratios[-1]):

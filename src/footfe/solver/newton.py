@@ -157,6 +157,8 @@ class IncrementRecord:
     # ||R_free||_2 / ||loads and reactions||_2 per iteration (the force-norm criterion's ratio; nan
     # where the increment has no loads or reactions)
     force_ratios: list[float] = field(default_factory=list)
+    # accepted by the force criterion before slow_after (SolverOptions.force_norm_after)
+    early: bool = False
 
 
 @dataclass
@@ -523,6 +525,23 @@ class NewtonSolver:
                         "converged one; reduce the load, refine the mesh or check the materials"
                     )
                     break
+        if t >= T_stop * (1 - 1e-12) and summ.increments and self.history[-1].early:
+            # the monitor ended the step on an increment the force criterion took early (it could
+            # not know that one would be the last): the state the step reports is iterated on, at
+            # the same load, to the criteria of a step's last increment
+            rec = IncrementRecord(step.name, summ.increments + 1, t, 0.0, 0, False)
+            u_new, ok, f_new = _increment(system, self.lin, part, u, f_ext, dofs_c, uc_target, q_hist,
+                                          replace(opt, force_norm_after=None), rec, flux)
+            summ.iterations += rec.iterations
+            self.history.append(rec)
+            if self.on_increment:
+                self.on_increment(rec)
+            if ok:
+                u, f_int = u_new, f_new
+            else:
+                T_stop = np.inf  # not converged: the state kept is an intermediate increment's
+                summ.message = (f"step {step.name!r}: its last increment, accepted early by the force criterion, "
+                                f"did not converge to a step's final criteria at the same load ({rec.reason})")
         summ.time_reached = t
         summ.wall_time = time.perf_counter() - t0
         summ.converged = t >= T_stop * (1 - 1e-12)
@@ -738,6 +757,7 @@ def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt,
         norm_from = opt.slow_after if opt.force_norm_after is None else opt.force_norm_after
         if it > norm_from and not res_ok and opt.force_norm_tol is not None and f2 > 0:
             res_ok = r2 <= opt.force_norm_tol * f2
+            rec.early = res_ok and not settled
             settled = settled or res_ok  # the force criterion needs no small correction (ANSYS's alone)
             by_norm = f"accepted by the force-norm criterion (||R|| {r2:.3g} N <= {opt.force_norm_tol:g} x {f2:.3g} N)" if res_ok else ""
         # a node cycling between two near-equilibria (a contact point at a facet edge or stick/slip
