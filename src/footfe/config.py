@@ -166,8 +166,8 @@ class SolverConfig(_Strict):
     force_norm_after: int | None = Field(4, ge=1, description=(
         "the iteration after which force_norm_tol may accept an increment that is not the last of its TMF "
         "trial (the last, whose state is reported, and the augmentation updates keep 9); null: 9. Coarse "
-        "baseline on one mesh (session 21): 76 iterations, 106 s instead of 91, 132 s, the same TMF within "
-        "0.2 N and the same peak pressures to 0.1 kPa; 2 instead of 4: 75"))
+        "baseline on one mesh (session 21): 76 iterations instead of 91 (solve and results 106 s instead of "
+        "132 s), the same TMF within 0.2 N and the same peak pressures to 0.1 kPa; 2 instead of 4: 75"))
     max_iterations: int = Field(16, ge=2, description=(
         "Newton iterations before an increment is cut back (ABAQUS's I_C, 16): the push-off's increments "
         "converge in 5-10 at coarse and 7-14 at standard (session 20, symmetric friction tangent; the "

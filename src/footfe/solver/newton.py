@@ -60,9 +60,8 @@ class SolverOptions:
     force_norm_tol: float | None = None
     # the iteration after which the force criterion may accept an increment that is not its step's
     # last (None: slow_after, as for the last). A step's intermediate increments only carry the
-    # path to its end, where the state reported is accepted as before; on the standard foot most
-    # increments sat at ||R|| ~ 1e-3 ||F_ref|| from iteration 5-6 on while one point cycled on a
-    # friction kink, and spent 4-8 more iterations there before slow_after let the criterion in
+    # path to its end, whose state is accepted as before (measured: a coarse push-off baseline took
+    # 76 iterations with 4 instead of 91, and ended at the same TMF and peak pressures)
     force_norm_after: int | None = None
     displacement_tol: float = 1e-2  # ABAQUS C_n^alpha
     max_iterations: int = 16
