@@ -23,7 +23,7 @@ its first (``stall_increments``) stops with a report rather than crawl.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from typing import Callable
 
 import numpy as np
@@ -158,6 +158,14 @@ class IncrementRecord:
     force_ratios: list[float] = field(default_factory=list)
     # accepted by the force criterion before slow_after (SolverOptions.force_norm_after)
     early: bool = False
+
+    def absorb(self, later: "IncrementRecord") -> None:
+        """Append a later stage's iterations (a stabilised increment's release) to this record:
+        every per-iteration list, whichever fields it has."""
+        self.iterations += later.iterations
+        for f in fields(self):
+            if isinstance(getattr(self, f.name), list):
+                getattr(self, f.name).extend(getattr(later, f.name))
 
 
 @dataclass
@@ -584,13 +592,7 @@ class NewtonSolver:
                     rec2 = IncrementRecord(rec.step, rec.increment, rec.time, rec.dt, 0, False)
                     u_new, ok, f_new = _increment(system, self.lin, part, u_new, f_ext, dofs_c, uc_target, q_hist,
                                                   opt, rec2, flux)
-                    rec.iterations += rec2.iterations
-                    rec.residuals += rec2.residuals
-                    rec.corrections += rec2.corrections
-                    rec.force_ratios += rec2.force_ratios
-                    rec.residual_nodes += rec2.residual_nodes
-                    rec.line_steps += rec2.line_steps
-                    rec.correction_scales += rec2.correction_scales
+                    rec.absorb(rec2)
                     if not ok:
                         break
                 if ok:
