@@ -205,6 +205,17 @@ def test_tekscan_and_matrix_files_round_trip_and_compare_writes_outputs(tmp_path
     # the plain matrix gives the same comparison
     res2 = compare_with_measured(case, g, "matrix", pitch=5.08, units="N/cm2")
     assert res2["totals"]["rmse_kPa"] == pytest.approx(t["rmse_kPa"], rel=0.05, abs=0.05)
+    # a case that did not converge has only INCOMPLETE_ grids: its comparison is written so too
+    unfinished = tmp_path / "unfinished"
+    unfinished.mkdir()
+    for name in ("sensor_grid.csv", "plantar.csv"):
+        (unfinished / f"INCOMPLETE_{name}").write_bytes((case / name).read_bytes())
+    res3 = compare_with_measured(unfinished, g, "matrix", pitch=5.08, units="N/cm2")
+    assert res3["totals"]["rmse_kPa"] == pytest.approx(res2["totals"]["rmse_kPa"], rel=1e-9)
+    assert res3["regions"].keys() == res2["regions"].keys()  # the regions came from INCOMPLETE_plantar.csv
+    assert sorted(p.name for p in unfinished.iterdir()) == sorted(
+        ["INCOMPLETE_sensor_grid.csv", "INCOMPLETE_plantar.csv", *res3["files"]])
+    assert all(f.startswith("INCOMPLETE_measured_") for f in res3["files"])
 
 
 @pytest.mark.parametrize("text,match", [

@@ -130,6 +130,37 @@ def test_resume_skips_finished_cases_and_existing_folder_is_protected(run_dir):
     assert r2.exit_code != 0 and "--resume" in r2.output
 
 
+def test_a_case_that_does_not_converge_writes_no_file_that_passes_for_a_result(run_dir, tmp_path):
+    """Newton allowed 2 iterations cannot take the stabilised first increment: the case ends not
+    converged, and every file it writes (maps, tables, fields) carries INCOMPLETE_, which the
+    report and the measured comparison follow."""
+    import shutil
+
+    import yaml
+
+    d = tmp_path / "failed"
+    d.mkdir()
+    shutil.copytree(run_dir / "mesh", d / "mesh")
+    cfg = yaml.safe_load((run_dir / "config.yaml").read_text())
+    cfg["solver"]["max_iterations"] = 2
+    cfg["loading"]["max_trials"] = 1
+    (d / "config.yaml").write_text(yaml.safe_dump(cfg))
+    r = CliRunner().invoke(app, ["run", "--resume", str(d)])
+    assert r.exit_code != 0 and "NOT CONVERGED" in r.output, r.output[-2000:]
+    s = _case(d, "baseline")
+    assert not s["converged"] and s["paraview"]["final"] == "INCOMPLETE_results.vtu"
+    written = {p.name for p in (d / "baseline").iterdir() if p.is_file()}
+    for f in ("results.vtu", "contact.csv", "plantar.csv", "sensor_grid.csv", "pressure.png", "shear_ap.png",
+              "shear_ml.png", "nodal.csv", "joint_motion.csv", "soft_tissue_strain.csv"):
+        assert f"INCOMPLETE_{f}" in written and f not in written, (f, sorted(written))
+    assert "summary.json" in written  # with converged: false; and the report shows the INCOMPLETE_ maps
+    from footfe.results.report import build_report
+
+    page = build_report(d).read_text()
+    assert "NOT CONVERGED" in page and "Not every case converged" in page
+    assert page.count("data:image/png;base64,") >= 3  # the three INCOMPLETE_ maps, embedded
+
+
 # ---------------------------------------------------------------------------------------------
 # The plausibility checks of issue 5 on the coarse phantom's push-off itself, both cases at the
 # thesis's 623.1 N: `footfe run examples/thesis_cases.yaml` (the no-argument run's baseline plus

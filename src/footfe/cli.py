@@ -57,7 +57,7 @@ def solve(
     """Solve DECK.inp and write results.vtu, nodal.csv, elements.csv and summary.json into DIR
     (with contact: contact.csv, contact.json and contact point data in results.vtu)."""
     from footfe.model.inp import read_inp
-    from footfe.results.fields import write_results
+    from footfe.results.fields import result_prefix, write_results
     from footfe.solver.newton import TECHNIQUES, SolverOptions
     from footfe.solver.newton import solve as run_solve
 
@@ -87,7 +87,7 @@ def solve(
     if model.contact_pairs:
         from footfe.results.contact import write_contact_results
 
-        write_contact_results(model, tmp, prefix="" if sol.converged else "INCOMPLETE_")
+        write_contact_results(model, tmp, prefix=result_prefix(sol.converged))
     if out.exists():
         shutil.rmtree(out)
     tmp.rename(out)
@@ -221,6 +221,8 @@ def measured(
     except FootFEError as exc:
         _fail(str(exc))
     a, t = res["alignment"], res["totals"]
+    if res["files"][0].startswith("INCOMPLETE_"):
+        typer.echo(f"warning: {case_dir} did not converge; compared its last converged state, written as INCOMPLETE_measured_*", err=True)
     typer.echo(f"{file} -> {case_dir}: rotation {a['angle_deg']:.2f} deg, translation ({a['translation_mm'][0]:.1f}, "
                f"{a['translation_mm'][1]:.1f}) mm{', mirrored' if a['mirrored'] else ''}; force measured {t['measured_force_N']:.1f} N, "
                f"model {t['simulated_force_N']:.1f} N; RMSE {t['rmse_kPa']:.1f} kPa over loaded cells")

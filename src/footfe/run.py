@@ -332,7 +332,7 @@ def run(cfg: Config, out: Path | None = None, resume: bool = False, overwrite: b
     from footfe.model.build import build_foot_model
     from footfe.model.targeting import find_tmf
     from footfe.results.contact import point_fields, write_contact_results
-    from footfe.results.fields import write_pvd, write_results
+    from footfe.results.fields import INCOMPLETE, result_prefix, write_pvd, write_results
     from footfe.solver.newton import NewtonSolver
 
     t_start = time.perf_counter()
@@ -431,10 +431,10 @@ def run(cfg: Config, out: Path | None = None, resume: bool = False, overwrite: b
                                    "force_ratios": r.force_ratios, "corrections_mm": r.corrections,
                                    "line_steps": r.line_steps, "correction_scales": r.correction_scales}
                                   for r in solver.history]
-        write_plantar_outputs(fm, solver, cdir, cfg)
+        prefix = result_prefix(sol.converged)
+        write_plantar_outputs(fm, solver, cdir, cfg, prefix)
         if measured is not None:
-            summary["measured_comparison"] = measured_comparison(cdir, measured, mp, log)
-        prefix = "" if sol.converged else "INCOMPLETE_"
+            summary["measured_comparison"] = measured_comparison(cdir, measured, mp, log, prefix)
         summary["paraview"] = write_history(fm, cdir, trials, cfg.results.history_vtu)
         summary["paraview"]["final"] = f"{prefix}results.vtu"
         summary["paraview"]["collection"] = "results.pvd"
@@ -442,12 +442,12 @@ def run(cfg: Config, out: Path | None = None, resume: bool = False, overwrite: b
                       field_data={"TMF_N": result.tmf, "GRF_Z_N": float(result.grf[2])})
         write_contact_results(fm.model, cdir, prefix=prefix)
         write_pvd(cdir / "results.pvd", [{"file": cdir / f"{prefix}results.vtu", "timestep": result.tmf, "name": case.name}])
-        write_case_tables(summary, cdir)
+        write_case_tables(summary, cdir, prefix)
         summaries[case.name] = summary
         log(format_case_table(summary))
     parts = []
     for name in summaries:
-        vtu = next((out / name / f for f in ("results.vtu", "INCOMPLETE_results.vtu") if (out / name / f).exists()), None)
+        vtu = next((out / name / f for f in ("results.vtu", f"{INCOMPLETE}results.vtu") if (out / name / f).exists()), None)
         if vtu is not None:
             parts.append({"file": vtu, "timestep": 0.0, "part": len(parts), "name": name})
     if parts:
@@ -509,35 +509,36 @@ def write_history(fm, cdir: Path, trials: list[dict], mode: str) -> dict:
     return {"history": "history.pvd", "history_frames": frames}
 
 
-def measured_comparison(cdir: Path, measured, mp, log) -> dict | None:
+def measured_comparison(cdir: Path, measured, mp, log, prefix: str = "") -> dict | None:
     """Compare the case's sensor grid with the measured recording (footfe.results.measured); the summary part."""
     from footfe.results.measured import compare_with_measured
 
-    if not (cdir / "sensor_grid.csv").exists():
+    if not (cdir / f"{prefix}sensor_grid.csv").exists():
         log(f"  measured pressure: {cdir.name} has no sensor grid (no foot-pad contact): not compared")
         return None
-    res = compare_with_measured(cdir, measured, mirror=mp.mirror, threshold_kPa=mp.threshold_kPa)
+    res = compare_with_measured(cdir, measured, mirror=mp.mirror, threshold_kPa=mp.threshold_kPa, prefix=prefix)
     a, t = res["alignment"], res["totals"]
     log(f"  measured pressure: rotation {a['angle_deg']:.1f} deg{' (mirrored)' if a['mirrored'] else ''}, RMSE "
         f"{t['rmse_kPa']:.1f} kPa, peak {t['simulated_peak_kPa']:.0f} (model) / {t['measured_peak_kPa']:.0f} (measured) kPa")
-    return {"file": "measured_comparison.json", "measured": res["measured"],
+    return {"file": f"{prefix}measured_comparison.json", "measured": res["measured"],
             "alignment": {k: v for k, v in a.items() if k != "candidates"}, "totals": t, "regions": res["regions"]}
 
 
-def write_case_tables(summary: dict, cdir: Path) -> None:
-    """joint_motion.csv and soft_tissue_strain.csv from a case summary."""
+def write_case_tables(summary: dict, cdir: Path, prefix: str = "") -> None:
+    """joint_motion.csv and soft_tissue_strain.csv from a case summary (``prefix``: result_prefix)."""
     from footfe.results.motion import write_joint_motion_csv
     from footfe.results.tissue import write_strain_csv
 
     if summary.get("joint_motion"):
-        write_joint_motion_csv(summary["joint_motion"], cdir / "joint_motion.csv")
+        write_joint_motion_csv(summary["joint_motion"], cdir / f"{prefix}joint_motion.csv")
     if summary.get("soft_tissue_strain_under_mth"):
-        write_strain_csv(summary["soft_tissue_strain_under_mth"], cdir / "soft_tissue_strain.csv")
+        write_strain_csv(summary["soft_tissue_strain_under_mth"], cdir / f"{prefix}soft_tissue_strain.csv")
 
 
-def write_plantar_outputs(fm, solver, cdir: Path, cfg: Config) -> None:
+def write_plantar_outputs(fm, solver, cdir: Path, cfg: Config, prefix: str = "") -> None:
     """plantar.csv (per skin node: ground-frame position, CPRESS, AP / ML shear, region), the
-    simulated pressure-platform grid (sensor_grid.csv, 5 mm) and PNG maps."""
+    simulated pressure-platform grid (sensor_grid.csv, 5 mm) and PNG maps, each name led by
+    ``prefix`` (result_prefix: INCOMPLETE_ for a case that did not converge)."""
     from footfe.results.contact import contact_states
     from footfe.results.plantar import ground_frame_shear, plot_plantar_map, region_masks, sensor_grid, write_sensor_grid_csv
 
@@ -553,16 +554,16 @@ def write_plantar_outputs(fm, solver, cdir: Path, cfg: Config) -> None:
     region = np.full(len(st.nodes), "", dtype=object)
     for name, m in masks.items():
         region[m] = name
-    with open(cdir / "plantar.csv", "w") as fh:
+    with open(cdir / f"{prefix}plantar.csv", "w") as fh:
         fh.write("node,x_anterior_mm,y_lateral_mm,cpress_kPa,shear_ap_kPa,shear_ml_kPa,area_mm2,region\n")
         for i in range(len(st.nodes)):
             fh.write(f"{int(fm.model.node_labels[st.nodes[i]])},{xy[i, 0]:.3f},{xy[i, 1]:.3f},{st.cpress[i] * 1e3:.4f},"
                      f"{ap[i] * 1e3:.4f},{ml[i] * 1e3:.4f},{st.area[i]:.4f},{region[i]}\n")
     grid, xe, ye = sensor_grid(xy, st.cpress * st.area, pitch=5.0)
-    write_sensor_grid_csv(cdir / "sensor_grid.csv", grid, xe, ye)
-    plot_plantar_map(cdir / "pressure.png", xy, st.cpress * 1e3, masks, "plantar pressure")
-    plot_plantar_map(cdir / "shear_ap.png", xy, np.abs(ap) * 1e3, masks, "|AP shear|")
-    plot_plantar_map(cdir / "shear_ml.png", xy, np.abs(ml) * 1e3, masks, "|ML shear|")
+    write_sensor_grid_csv(cdir / f"{prefix}sensor_grid.csv", grid, xe, ye)
+    plot_plantar_map(cdir / f"{prefix}pressure.png", xy, st.cpress * 1e3, masks, "plantar pressure")
+    plot_plantar_map(cdir / f"{prefix}shear_ap.png", xy, np.abs(ap) * 1e3, masks, "|AP shear|")
+    plot_plantar_map(cdir / f"{prefix}shear_ml.png", xy, np.abs(ml) * 1e3, masks, "|ML shear|")
 
 
 def format_case_table(s: dict) -> str:

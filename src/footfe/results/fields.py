@@ -194,6 +194,20 @@ def solution_summary(solution) -> dict:
     }
 
 
+#: File-name prefix of every result file of a case that did not converge (its last converged state)
+INCOMPLETE = "INCOMPLETE_"
+
+
+def result_prefix(converged: bool) -> str:
+    """The prefix of a case's result files: none when it converged, else :data:`INCOMPLETE`, so that
+    no file of an unfinished case can be mistaken for a result (a plot or a CSV carries no flag).
+
+    >>> result_prefix(True), result_prefix(False)
+    ('', 'INCOMPLETE_')
+    """
+    return "" if converged else INCOMPLETE
+
+
 def write_results(model: Model, solution, out_dir: str | Path, extra: dict | None = None,
                   extra_cell_data: dict[str, dict[str, np.ndarray]] | None = None, field_data: dict[str, float] | None = None) -> Path:
     """Write a results folder. A non-converged solution writes the last converged state under
@@ -201,7 +215,7 @@ def write_results(model: Model, solution, out_dir: str | Path, extra: dict | Non
     with ``converged: false``."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    prefix = "" if solution.converged else "INCOMPLETE_"
+    prefix = result_prefix(solution.converged)
     write_vtu(model, solution.u, solution.reactions, out / f"{prefix}results.vtu", extra_cell_data=extra_cell_data,
               field_data=field_data)
     write_nodal_csv(model, solution.u, solution.reactions, out / f"{prefix}nodal.csv")

@@ -641,7 +641,7 @@ def _sha256(path: Path) -> str:
 
 def compare_with_measured(case_dir: str | Path, measured: str | Path | MeasuredGrid, format: str = "matrix",
                           pitch=None, units: str = "kPa", frame: int | str = "max_force", mirror: bool | str = "auto",
-                          threshold_kPa: float = 10.0) -> dict:
+                          threshold_kPa: float = 10.0, prefix: str | None = None) -> dict:
     """Read a measured pressure file, align it to the case's simulated sensor grid and write, into the case folder:
 
     * ``measured_comparison.json`` -- source, alignment, totals and per-region statistics;
@@ -650,21 +650,28 @@ def compare_with_measured(case_dir: str | Path, measured: str | Path | MeasuredG
       ``sensor_grid.csv`` layout (kPa); ``measured_difference.csv`` -- simulated - measured, same layout;
     * ``measured_error.png`` -- simulated, measured and difference maps (kPa).
 
+    A case that did not converge has ``INCOMPLETE_sensor_grid.csv`` (its last converged state):
+    ``prefix`` None takes that when no finished grid is there, and every file written carries the
+    same prefix, so no comparison of an unfinished case can pass for a result.
+
     Returns the JSON content."""
+    from footfe.results.fields import INCOMPLETE
     from footfe.results.plantar import read_sensor_grid_csv, write_sensor_grid_csv
 
     cdir = Path(case_dir)
-    grid_file = cdir / "sensor_grid.csv"
+    if prefix is None:
+        prefix = INCOMPLETE if not (cdir / "sensor_grid.csv").exists() and (cdir / f"{INCOMPLETE}sensor_grid.csv").exists() else ""
+    grid_file = cdir / f"{prefix}sensor_grid.csv"
     if not grid_file.exists():
-        raise FootFEError(f"{cdir} has no sensor_grid.csv: is it a case folder of a 'footfe run' with a pad?")
+        raise FootFEError(f"{cdir} has no {grid_file.name}: is it a case folder of a 'footfe run' with a pad?")
     sim_MPa, xe, ye = read_sensor_grid_csv(grid_file)
     sim = sim_MPa * 1e3
     mg = measured if isinstance(measured, MeasuredGrid) else read_measured(measured, format, pitch, units, frame)
     al = register(mg, sim, xe, ye, mirror)
     aligned, outside = resample_conservative(mg, al, xe, ye)
     regions = None
-    if (cdir / "plantar.csv").exists():
-        xy, reg = read_plantar_csv(cdir / "plantar.csv")
+    if (cdir / f"{prefix}plantar.csv").exists():
+        xy, reg = read_plantar_csv(cdir / f"{prefix}plantar.csv")
         regions = cell_regions(xe, ye, xy, reg)
     stats = compare_grids(sim, aligned, xe, ye, regions, threshold_kPa)
     src = Path(mg.source)
@@ -678,23 +685,23 @@ def compare_with_measured(case_dir: str | Path, measured: str | Path | MeasuredG
         "force_outside_grid_N": outside,
         "difference": "simulated - measured",
         **stats,
-        "files": ["measured_comparison.json", "measured_comparison.csv", "measured_aligned.csv",
-                  "measured_difference.csv", "measured_error.png"],
+        "files": [prefix + f for f in ("measured_comparison.json", "measured_comparison.csv", "measured_aligned.csv",
+                                       "measured_difference.csv", "measured_error.png")],
     }
-    write_sensor_grid_csv(cdir / "measured_aligned.csv", aligned * 1e-3, xe, ye)
-    write_sensor_grid_csv(cdir / "measured_difference.csv", (sim - aligned) * 1e-3, xe, ye)
+    write_sensor_grid_csv(cdir / f"{prefix}measured_aligned.csv", aligned * 1e-3, xe, ye)
+    write_sensor_grid_csv(cdir / f"{prefix}measured_difference.csv", (sim - aligned) * 1e-3, xe, ye)
     cols = ["simulated_peak_kPa", "measured_peak_kPa", "peak_difference_kPa", "simulated_force_N", "measured_force_N",
             "force_difference_N", "simulated_contact_area_mm2", "measured_contact_area_mm2", "rmse_kPa", "loaded_cells"]
-    with open(cdir / "measured_comparison.csv", "w", newline="") as fh:
+    with open(cdir / f"{prefix}measured_comparison.csv", "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["region", *cols])
         for name, st in [("total", stats["totals"]), *stats["regions"].items()]:
             w.writerow([name, *(f"{st[c]:.6g}" if isinstance(st[c], float) else st[c] for c in cols)])
     t = stats["totals"]
-    plot_error_map(cdir / "measured_error.png", sim, aligned, xe, ye, regions,
+    plot_error_map(cdir / f"{prefix}measured_error.png", sim, aligned, xe, ye, regions,
                    f"{src.name}: RMSE {t['rmse_kPa']:.1f} kPa over loaded cells, peak {t['simulated_peak_kPa']:.0f} (model) / "
                    f"{t['measured_peak_kPa']:.0f} (measured) kPa, rotation {al.angle_deg:.1f} deg{', mirrored' if al.mirrored else ''}")
-    (cdir / "measured_comparison.json").write_text(json.dumps(_jsonable(result), indent=2))
+    (cdir / f"{prefix}measured_comparison.json").write_text(json.dumps(_jsonable(result), indent=2))
     return result
 
 

@@ -11,6 +11,8 @@ import html
 import json
 from pathlib import Path
 
+from footfe.results.fields import result_prefix
+
 #: Published in-vivo ranges for comparison (barefoot walking, peak plantar pressure, kPa).
 IN_VIVO = {
     "MTH2": (360.0, 100.0, "barefoot in-vivo MTH2 peak pressure, mean +- SD, as quoted in footfe issue 5 (a soft pad should give less)"),
@@ -92,8 +94,8 @@ def _tissue(st: dict) -> str:
                             "min principal p5", "max shear peak", "max shear p95"]))
 
 
-def _measured(cdir: Path) -> str:
-    f = cdir / "measured_comparison.json"
+def _measured(cdir: Path, prefix: str = "") -> str:
+    f = cdir / f"{prefix}measured_comparison.json"
     if not f.exists():
         return ""
     res = json.loads(f.read_text())
@@ -113,7 +115,7 @@ def _measured(cdir: Path) -> str:
                      ["region", "model peak (kPa)", "measured peak (kPa)", "model force (N)", "measured force (N)",
                       "model area (mm2)", "measured area (mm2)", "RMSE (kPa)"])
     return ("<h3 id='measured'>Comparison with measured plantar pressure</h3>" + head + totals + regions
-            + _img(cdir / "measured_error.png", "100%"))
+            + _img(cdir / f"{prefix}measured_error.png", "100%"))
 
 
 def _paraview(cdir: Path) -> str:
@@ -173,6 +175,7 @@ def build_report(out_dir: str | Path) -> Path:
         cdir = out / name
         cs = json.loads((cdir / "summary.json").read_text()) if (cdir / "summary.json").exists() else s
         g = cs["grf_N"]
+        pre = result_prefix(cs["converged"])  # an unfinished case's maps are its INCOMPLETE_ files
         parts += [
             f"<h2 id='case-{html.escape(name)}'>Case {html.escape(name)}</h2>",
             f"<p>{'converged' if cs['converged'] else '<span class=bad>NOT CONVERGED</span>'}: {html.escape(cs['message'])}</p>",
@@ -183,7 +186,7 @@ def build_report(out_dir: str | Path) -> Path:
                    ["quantity", "value"]),
             "<h3>Muscle forces</h3>", _table([[k, v] for k, v in cs["muscle_forces_N"].items()], ["muscle", "force (N)"]),
             "<h3 id='plantar'>Plantar pressure and shear</h3>",
-            _img(cdir / "pressure.png") + _img(cdir / "shear_ap.png") + _img(cdir / "shear_ml.png"),
+            _img(cdir / f"{pre}pressure.png") + _img(cdir / f"{pre}shear_ap.png") + _img(cdir / f"{pre}shear_ml.png"),
             _table([[r, m["peak_pressure_kPa"], m["mean_pressure_kPa"], m["peak_shear_kPa"], m["force_N"], m["contact_area_mm2"]]
                     for r, m in cs.get("plantar_regions", {}).items()],
                    ["region", "peak pressure (kPa)", "mean pressure (kPa)", "peak shear (kPa)", "force (N)", "contact area (mm2)"]),
@@ -198,7 +201,7 @@ def build_report(out_dir: str | Path) -> Path:
             "<h3 id='joint-motion'>Joint motion per bone</h3>", _joint_motion(cs.get("joint_motion", {})),
             "<h3 id='soft-tissue'>Plantar soft-tissue strains under the metatarsal heads</h3>",
             _tissue(cs.get("soft_tissue_strain_under_mth", {})),
-            _measured(cdir),
+            _measured(cdir, pre),
             "<h3>Ligaments, fascia, tendons</h3>",
             _table([[k, v["max_force_N"], v["max_strain"], v["compressed_members"]] for k, v in cs.get("trusses", {}).items()],
                    ["structure", "max force (N)", "max strain", "members shortened (carry 0)"]),
