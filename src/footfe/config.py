@@ -150,6 +150,11 @@ class SolverConfig(_Strict):
         "ABAQUS's *SOLUTION TECHNIQUE: 'full newton' factorises the tangent every iteration; "
         "'quasi-newton' (FEBio's BFGS) once per increment, then BFGS updates"))
     reform_kernel: int = Field(8, ge=1, description="quasi-newton: BFGS updates before the tangent is formed again")
+    finite_rotations: bool = Field(True, description=(
+        "each bone's share of a Newton correction is split into a rigid motion and the rest, and the "
+        "rigid part is applied as an exact rotation (footfe.solver.rigid): a straight-line correction "
+        "stretches a turning bone by theta^2 / 2, which made the line search cut steps to 0.2-0.4; the "
+        "converged state and the convergence tests are the same either way"))
     line_search: bool | None = Field(True, description=(
         "energy line search on each Newton correction; null: ABAQUS's default (*CONTROLS: off for full "
         "Newton, on for quasi-Newton). On: the coarse push-off's baseline took 96-104 iterations on four "

@@ -396,7 +396,8 @@ def run(cfg: Config, out: Path | None = None, resume: bool = False, overwrite: b
                 f"iter {rec.iterations} |R|max {r}" + (f"  ({rec.reason[:120]})" if rec.converged and rec.reason else "")
                 + ("" if rec.converged else f"  cutback: {rec.reason}"))
 
-        solver = NewtonSolver(fm.model, opts, contributions=fm.contributions(), u0=u0, on_increment=progress)
+        solver = NewtonSolver(fm.model, opts, contributions=fm.contributions(), u0=u0, on_increment=progress,
+                              stiff_bodies=list(fm.landmarks.bone_nodes.values()) if cfg.solver.finite_rotations else None)
         if u0 is not None:
             solver.f_prev = fm.loads(tmf0, case.muscle_scale).vector(fm.model.n_dof)
             if not solver.restore_contribution_history(saved):

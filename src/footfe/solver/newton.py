@@ -210,6 +210,17 @@ class _System:
         self.contributions = list(contributions or [])
         #: (spring stiffness per DOF, state the springs hold to) while an increment is stabilised
         self.stabilization: tuple[np.ndarray, np.ndarray] | None = None
+        #: footfe.solver.rigid.StiffBodies whose corrections turn them exactly (None: all linear)
+        self.stiff_bodies = None
+
+    def advance(self, u: np.ndarray, free: np.ndarray, delta: np.ndarray, s: float) -> np.ndarray:
+        """The state a correction ``delta`` of the free DOFs reaches with step ``s``: u + s delta,
+        except that stiff bodies take their rigid part as a finite rotation (footfe.solver.rigid)."""
+        if self.stiff_bodies is None:
+            out = u.copy()
+            out[free] += s * delta
+            return out
+        return self.stiff_bodies.advance(u, free, delta, s)
 
     def __call__(self, u: np.ndarray, tangent: bool = True):
         f, K, _ = self.asm.assemble(u, tangent=tangent)
@@ -358,7 +369,10 @@ class NewtonSolver:
 
     def __init__(self, model: Model, options: SolverOptions | None = None, contributions: list | None = None,
                  u0: np.ndarray | None = None,
-                 on_increment: Callable[[IncrementRecord], None] | None = None) -> None:
+                 on_increment: Callable[[IncrementRecord], None] | None = None,
+                 stiff_bodies: list[np.ndarray] | None = None) -> None:
+        """``stiff_bodies``: node index arrays of bodies (bones) whose Newton corrections are
+        applied as finite rotations (footfe.solver.rigid.StiffBodies); None: every node linearly."""
         opt = self.options = options or SolverOptions()
         self.model = model
         if model.contact_pairs:
@@ -379,6 +393,10 @@ class NewtonSolver:
                 check_constraints(model, st, self.coupled)
         self.asm = Assembler(model, n_threads=opt.n_threads)
         self.system = _System(self.asm, contributions)
+        if stiff_bodies:
+            from footfe.solver.rigid import StiffBodies
+
+            self.system.stiff_bodies = StiffBodies(model.nodes, stiff_bodies)
         self.lin = LinearSolver(opt.backend)
         self.on_increment = on_increment
         n = model.n_dof
@@ -721,8 +739,7 @@ def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt,
             rec.reason = f"iteration {it}: {exc}"
             return u_conv, False, None
         K = K if qn else K_new
-        u = step_u
-        u[free] += s * delta
+        u = system.advance(step_u, free, delta, s)
         R_before = R[free] if searchable else None
         R = f_ext - f_int
         if qn:
@@ -850,9 +867,7 @@ def _line_search(system, u, delta, free, f_ext, opt, R0_free, tangent: bool = Tr
     are halved away; if even s = 1/16 inverts elements, InvertedElementsError propagates (-> cutback).
     """
     def evaluate(s):
-        ut = u.copy()
-        ut[free] += s * delta
-        return system(ut, tangent=tangent)
+        return system(system.advance(u, free, delta, s), tangent=tangent)
 
     s = 1.0
     for _ in range(5):
