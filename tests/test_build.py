@@ -269,6 +269,40 @@ def test_tissue_between_unmodelled_joints_is_cartilage(foot_model):
     assert (tet_volumes(x, cart.elements) > 0).all()
 
 
+def test_interphalangeal_joints_get_collaterals_and_a_plantar_plate(foot_model, posed):
+    """Each of the nine interphalangeal joints (hallux IP, lesser PIP and DIP) is crossed by a
+    medial and a lateral collateral and a plantar plate: on its two phalanges, at the joint (each
+    attachment within IP_REACH of the other phalanx), 6 mm or more long, on its own side of the
+    joint. Off by the config, the model has the thesis's 134 elements."""
+    from footfe.model.build import build_foot_model
+
+    fm, pad = foot_model
+    m, lm = fm.model, fm.landmarks
+    assert len(atlas.INTERPHALANGEAL_LIGAMENTS) == 27 and atlas.n_ligament_elements(True) == 161
+    lig = next(t for t in m.truss_blocks if t.name == "LIGAMENTS").elements
+    x = m.nodes
+    for spec in atlas.INTERPHALANGEAL_LIGAMENTS:
+        e = lig[fm.cables[spec.name]]
+        assert len(e) == 1, spec.name
+        a, b = e[0]
+        A, B = lm.bone_nodes[spec.bone_a], lm.bone_nodes[spec.bone_b]
+        assert a in A and b in B, spec.name
+        assert np.linalg.norm(x[B] - x[a], axis=1).min() <= atlas.IP_REACH + 2.0, spec.name  # at the joint
+        assert np.linalg.norm(x[A] - x[b], axis=1).min() <= atlas.IP_REACH + 2.0, spec.name
+        assert atlas.LIGAMENT_MIN_LENGTH - 1e-9 <= np.linalg.norm(x[b] - x[a]) <= 12.0, spec.name
+    for k, joints in ((1, ["IP1"]), *((k, [f"PIP{k}", f"DIP{k}"]) for k in range(2, 6))):
+        for j in joints:
+            mid = {side: lm.frame.local(x[lig[fm.cables[f"{side} {j}"]][0]].mean(axis=0))
+                   for side in ("medial collateral", "lateral collateral", "plantar plate")}
+            assert mid["medial collateral"][1] < mid["lateral collateral"][1], j  # y: medial -> lateral
+            assert mid["plantar plate"][2] < max(mid["medial collateral"][2], mid["lateral collateral"][2]), j
+    cfg = Config()
+    cfg.loading.interphalangeal_ligaments = False
+    thesis = build_foot_model(posed[1], pad, cfg)
+    assert thesis.info["ligament_elements"] == fm.info["ligament_elements"] - 27
+    assert not any(name in thesis.cables for name in (s.name for s in atlas.INTERPHALANGEAL_LIGAMENTS))
+
+
 def test_ankle_ligaments_arise_from_the_malleoli(foot_model):
     """The deltoid's parts start on the medial malleolus, the lateral collaterals on the lateral
     one, near the ankle's axis (so plantarflexion barely stretches them), at least 6 mm long."""

@@ -126,6 +126,10 @@ class LoadingConfig(_Strict):
     muscle_shares: Literal["thesis", "delp1990"] = "thesis"
     joint_clearance: float = Field(4.0, ge=0, description="soft tissue within this distance of both bones of a modelled joint is removed (the joint contact carries that load; at 2 mm the thin tissue left in the joint recesses was pinched and inverted under load), mm")
     cartilage_clearance: float = Field(2.5, ge=0, description="soft tissue with every node within this distance of two bones that no contact pair models (interphalangeal, intercuneiform, Lisfranc, intermetatarsal and sesamoid joints) is cartilage, a continuum with the cartilage's E and nu (thesis Table 2.2.2.1), not plantar fat; 0: off, mm")
+    interphalangeal_ligaments: bool = Field(True, description=(
+        "the toes' interphalangeal joints get their collateral ligaments and plantar plates (27 ligament trusses "
+        "beyond the thesis's 134, footfe.anatomy.atlas.INTERPHALANGEAL_LIGAMENTS); false: the thesis's set, the "
+        "phalanges beyond the proximal ones held by their cartilage layers and the tissue alone"))
     achilles_glides: bool = Field(True, description="the Achilles tendon slides in its paratenon: bonded to the calcaneus only, not to the soft tissue round it (bonded, it dragged a third of its force into the fixed leg cut)")
     achilles_free_radius: float = Field(0.0, ge=0, description="soft tissue of the cut within this distance of the Achilles is not fixed, mm (for a tendon bonded to the tissue, achilles_glides false: fixed right next to the loaded tendon, that tissue is sheared inside out)")
     cases: list[CaseConfig] = Field([CaseConfig(name="baseline")], min_length=1, description=(

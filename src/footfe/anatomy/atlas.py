@@ -47,21 +47,23 @@ SIDES: dict[str, tuple[float, float, float]] = {
 @dataclass(frozen=True)
 class Ligament:
     name: str
-    region: str  # ankle | subtalar | midtarsal | intertarsal | tarsometatarsal | intermetatarsal | metatarsophalangeal
+    region: str  # ankle | subtalar | midtarsal | intertarsal | tarsometatarsal | intermetatarsal | metatarsophalangeal | interphalangeal
     bone_a: str
     bone_b: str
     bundles: int
     side: str
     #: landmark that bone_a's attachment lies within ORIGIN_RADIUS of (None: anywhere facing bone_b)
     origin: str | None = None
+    #: mm beyond the bones' closest approach that the attachments may lie (the joint's margins)
+    reach: float = 12.0
 
 
 #: mm round a ligament's ``origin`` landmark that its bone_a attachments are taken from
 ORIGIN_RADIUS = 10.0
 
 
-def _lig(name, region, a, b, n, side, origin=None) -> Ligament:
-    return Ligament(name, region, a, b, n, side, origin)
+def _lig(name, region, a, b, n, side, origin=None, reach=12.0) -> Ligament:
+    return Ligament(name, region, a, b, n, side, origin, reach)
 
 
 LIGAMENTS: tuple[Ligament, ...] = (
@@ -154,6 +156,24 @@ LIGAMENTS: tuple[Ligament, ...] = (
     ),
 )
 
+#: The toes' interphalangeal joints (hallux IP, lesser PIP and DIP): each is a hinge held by two
+#: collateral ligaments and a plantar plate (Sarrafian ch. 4, "Interphalangeal articulations";
+#: Gray's ch. 84). The thesis's 134 elements stop at the metatarsophalangeal joints, which left
+#: every phalanx beyond the proximal one held by its cartilage layer and the tissue round it: at
+#: the standard resolution a distal phalanx pulled by the long flexor was nearly a mechanism (the
+#: line search cut Newton's steps there to 0.24-0.37 for 6 iterations; session 21). Placed with
+#: the other ligaments' material unless ``loading.interphalangeal_ligaments`` is false.
+#: The phalanges are 8-30 mm long, so the other ligaments' 12 mm reach would let a collateral
+#: arise anywhere along a middle phalanx (14 mm trusses from the fifth proximal phalanx's base).
+IP_REACH = 5.0
+INTERPHALANGEAL_LIGAMENTS: tuple[Ligament, ...] = tuple(
+    _lig(f"{part} {'IP' if k == 1 else ('PIP' if a == 'proximal' else 'DIP')}{k}", "interphalangeal",
+         f"{a}_phalanx{k}", f"{b}_phalanx{k}", 1, side, reach=IP_REACH)
+    for k in range(1, 6)
+    for a, b in ((("proximal", "distal"),) if k == 1 else (("proximal", "middle"), ("middle", "distal")))
+    for part, side in (("medial collateral", "medial"), ("lateral collateral", "lateral"), ("plantar plate", "plantar"))
+)
+
 LIGAMENT_E = 260.0  # MPa
 LIGAMENT_NU = 0.4
 LIGAMENT_AREA = 18.4  # mm^2 per truss element
@@ -212,5 +232,6 @@ def muscle_shares(source: str = "thesis") -> dict[str, float]:
     return {k: v / total for k, v in w.items()}
 
 
-def n_ligament_elements() -> int:
-    return sum(lig.bundles for lig in LIGAMENTS)
+def n_ligament_elements(interphalangeal: bool = False) -> int:
+    """Truss elements the atlas asks for: the thesis's 134, plus 27 with the interphalangeal joints."""
+    return sum(lig.bundles for lig in LIGAMENTS + (INTERPHALANGEAL_LIGAMENTS if interphalangeal else ()))

@@ -247,10 +247,19 @@ def _spread(points: np.ndarray, k: int) -> np.ndarray:
     return np.array(chosen)
 
 
-def place_ligament(nodes, lm: Landmarks, lig: atlas.Ligament, reach: float = 12.0,
+def bone_tets(model: Model) -> dict[str, np.ndarray]:
+    """Each bone's tets (node index rows of the BONE block), by name, in footfe.geometry.labels.BONES
+    order. (Landmarks.bone_nodes holds the surface nodes only.)"""
+    blk = next(b for b in model.solid_blocks if b.name == "BONE")
+    return {name: blk.elements[model.element_sets[name][0][1]] for name in L.BONES if name in model.element_sets}
+
+
+def place_ligament(nodes, lm: Landmarks, lig: atlas.Ligament,
                    min_length: float = atlas.LIGAMENT_MIN_LENGTH) -> list[tuple[int, int]]:
-    """Attachment node pairs of one ligament: on the facing parts of its two bones, towards its
-    side, each at least ``min_length`` mm apart (so that no truss just bridges the joint space)."""
+    """Attachment node pairs of one ligament: on the facing parts of its two bones (within
+    ``lig.reach`` mm of their closest approach), towards its side, each at least ``min_length`` mm
+    apart (so that no truss just bridges the joint space)."""
+    reach = lig.reach
     A, B = lm.bone_nodes[lig.bone_a], lm.bone_nodes[lig.bone_b]
     if lig.origin is not None:
         near = np.linalg.norm(nodes[A] - lm[lig.origin], axis=1) <= atlas.ORIGIN_RADIUS
@@ -481,7 +490,7 @@ def build_foot_model(foot, pad, cfg: Config) -> FootModel:
 
     # ---- trusses: ligaments, plantar fascia, tendon cables
     lig_pairs, lig_names = [], []
-    for lig in atlas.LIGAMENTS:
+    for lig in atlas.LIGAMENTS + (atlas.INTERPHALANGEAL_LIGAMENTS if cfg.loading.interphalangeal_ligaments else ()):
         pairs = place_ligament(nodes, lm, lig)
         lig_pairs += pairs
         lig_names += [lig.name] * len(pairs)
