@@ -80,6 +80,30 @@ def test_bodies_with_a_prescribed_dof_move_linearly_and_overlapping_bodies_are_r
         StiffBodies(X, [np.arange(20), np.arange(15, 30)])
 
 
+def test_the_turn_fades_out_over_blend_into_the_nodes_round_a_body():
+    """A node 2 mm from a body (blend 8 mm) takes 3/4 of the turn's second-order part, one 10 mm
+    away none, and one with a prescribed DOF none, so no element next to the body is stretched by
+    the whole jump from an exact turn to a straight line."""
+    body = np.array([[0.0, 0, 0], [4, 0, 0], [0, 4, 0], [0, 0, 4], [4, 4, 4]])
+    X = np.vstack([body, [[6.0, 4, 4], [14.0, 4, 4], [4, 6.0, 4]]])
+    sb = StiffBodies(X, [np.arange(5)], blend=8.0)
+    c = body.mean(axis=0)
+    w = np.array([0.0, 0.0, 0.3])
+    d = np.zeros((8, 3))
+    d[:5] = np.cross(w, body - c)
+    d[5:] = np.cross(w, X[5:] - c)  # the neighbours follow the turn, linearised
+    free = np.setdiff1d(np.arange(24), [7 * 3 + 2])  # node 7's z prescribed
+    out = sb.advance(np.zeros(24), free, d.ravel()[free], 1.0).reshape(-1, 3)
+    r = X - c
+    second = rotate(r, np.tile(w, (8, 1))) - r - np.cross(w, r)
+    np.testing.assert_allclose(out[5], d[5] + 0.75 * second[5], atol=1e-12)
+    np.testing.assert_allclose(out[6], d[6], atol=1e-12)
+    lin7 = d[7].copy()
+    lin7[2] = 0.0
+    np.testing.assert_allclose(out[7], lin7, atol=1e-12)
+    np.testing.assert_allclose(out[:5] + body - (out[:5] + body).mean(axis=0), rotate(body - c, np.tile(w, (5, 1))), atol=1e-12)
+
+
 def _lever(force):
     """A 10 mm 'bone' (E 7300 MPa) on a 2 mm layer of soft tissue (neo-Hookean, mu 0.05 MPa) fixed at
     its base, pushed sideways at its top: the bone tilts on the shearing layer."""

@@ -195,12 +195,11 @@ def _moment_split(fm, u, tmf, muscle_scale) -> dict:
 def _bone_overlap(model, u) -> dict:
     """Per articulation, how far its two bones overlap (either one's surface nodes inside the
     other; footfe.results.contact.bone_overlap), mm."""
+    from footfe.model.build import bone_tets
     from footfe.results.contact import bone_overlap
 
-    blk = next(b for b in model.solid_blocks if b.name == "BONE")
-    bone_tets = {name: blk.elements[model.element_sets[name][0][1]] for name in L.BONES if name in model.element_sets}
     pairs = [(a.name.upper(), a.master, a.slave) for a in L.ARTICULATIONS]
-    return bone_overlap(model.nodes + u, bone_tets, pairs)
+    return bone_overlap(model.nodes + u, bone_tets(model), pairs)
 
 
 def case_summary(fm, solver, result, case, cfg: Config, wall: float) -> dict:
@@ -329,7 +328,7 @@ def solver_options(cfg: Config):
 def run(cfg: Config, out: Path | None = None, resume: bool = False, overwrite: bool = False,
         log: Callable[[str], None] = print, cases: list[str] | None = None) -> dict:
     """Run every loading case of ``cfg`` and write the results folder. Returns the summary."""
-    from footfe.model.build import build_foot_model
+    from footfe.model.build import bone_tets, build_foot_model
     from footfe.model.targeting import find_tmf
     from footfe.results.contact import point_fields, write_contact_results
     from footfe.results.fields import INCOMPLETE, result_prefix, write_pvd, write_results
@@ -397,7 +396,7 @@ def run(cfg: Config, out: Path | None = None, resume: bool = False, overwrite: b
                 + ("" if rec.converged else f"  cutback: {rec.reason}"))
 
         solver = NewtonSolver(fm.model, opts, contributions=fm.contributions(), u0=u0, on_increment=progress,
-                              stiff_bodies=list(fm.landmarks.bone_nodes.values()) if cfg.solver.finite_rotations else None)
+                              stiff_bodies=[np.unique(t) for t in bone_tets(fm.model).values()] if cfg.solver.finite_rotations else None)
         if u0 is not None:
             solver.f_prev = fm.loads(tmf0, case.muscle_scale).vector(fm.model.n_dof)
             if not solver.restore_contribution_history(saved):

@@ -20,6 +20,14 @@ It is the same correction to first order (the converged solution and every conve
 unchanged); only the path between iterates changes, onto the manifold of the bodies' rigid motions.
 Bodies with a prescribed degree of freedom are updated linearly.
 
+The rest of the mesh is linear, so the turn's second-order part, (R(s w) - I - s W) (x - c), would
+jump from full on a body's nodes to none on its neighbours'. Across one element of size h that is a
+strain of about theta^2 |x - c| / h, harmless in soft tissue but not in the Achilles tendon
+(816 MPa) next to the turning calcaneus: at the standard resolution (h ~ 2 mm) its nodes 3 mm
+from the bone took 6-12 N of residual and the line search cut the steps to 0.4. So nodes within
+``blend`` mm of a body take that part with the weight 1 - distance / blend (a weighted mean of the
+bodies near them), and the jump spreads over ``blend`` instead of h.
+
 >>> import numpy as np
 >>> X = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
 >>> sb = StiffBodies(X, [np.arange(4)])
@@ -49,12 +57,19 @@ def rotate(r: np.ndarray, theta: np.ndarray) -> np.ndarray:
     return r * cos + np.cross(k, r) * sin + k * np.einsum("ij,ij->i", k, r)[:, None] * (1.0 - cos)
 
 
+#: mm over which a body's turn fades out into the nodes round it (see the module docstring)
+BLEND = 8.0
+
+
 class StiffBodies:
     """Node groups (one per stiff body) whose Newton corrections are applied as finite rotations.
 
-    ``X``: reference coordinates (n_nodes, 3); ``groups``: node index arrays, disjoint."""
+    ``X``: reference coordinates (n_nodes, 3); ``groups``: node index arrays, disjoint; ``blend``:
+    mm over which the turn's second-order part fades out into the other nodes (0: none)."""
 
-    def __init__(self, X: np.ndarray, groups: Sequence[np.ndarray]):
+    def __init__(self, X: np.ndarray, groups: Sequence[np.ndarray], blend: float = BLEND):
+        from scipy.spatial import cKDTree
+
         groups = [np.asarray(g, dtype=np.int64).ravel() for g in groups]
         groups = [g for g in groups if len(g) >= 3]  # fewer nodes cannot carry a rotation
         self.X = np.asarray(X, dtype=float)
@@ -63,22 +78,42 @@ class StiffBodies:
         self.n_groups = len(groups)
         if len(np.unique(self.nodes)) != len(self.nodes):
             raise ModelError("stiff bodies share nodes: each node may belong to one body only")
+        # (node, body, weight) of the nodes round the bodies: 1 - distance / blend (reference frame)
+        member = np.full(len(self.X), -1, np.int64)
+        member[self.nodes] = self.group
+        others = np.flatnonzero(member < 0)
+        rows = [(self.nodes, self.group, np.ones(len(self.nodes)))]
+        if blend > 0 and len(others):
+            for k, gnodes in enumerate(groups):
+                dist, _ = cKDTree(self.X[gnodes]).query(self.X[others], distance_upper_bound=blend)
+                near = np.isfinite(dist)
+                rows.append((others[near], np.full(near.sum(), k), 1.0 - dist[near] / blend))
+        self.w_node = np.concatenate([r[0] for r in rows])
+        self.w_group = np.concatenate([r[1] for r in rows])
+        self.weight = np.concatenate([r[2] for r in rows])
+        # a node near several bodies takes their weighted mean, faded by its largest weight
+        total = np.bincount(self.w_node, weights=self.weight, minlength=len(self.X))
+        peak = np.zeros(len(self.X))
+        np.maximum.at(peak, self.w_node, self.weight)
+        self.weight = self.weight * (peak / np.where(total > 0, total, 1.0))[self.w_node]
         self._free_key: tuple | None = None
         self._rotating = np.zeros(0, bool)
+        self._node_free = np.zeros(0, bool)
 
     def _rotating_groups(self, free: np.ndarray, n_dof: int) -> np.ndarray:
         key = (id(free), len(free))
         if key != self._free_key:
             is_free = np.zeros(n_dof, bool)
             is_free[free] = True
-            node_free = is_free.reshape(-1, 3)[self.nodes].all(axis=1)
+            self._node_free = is_free.reshape(-1, 3).all(axis=1)
             # a body with any prescribed DOF moves as Newton says (its turn is not free)
-            fixed_groups = np.bincount(self.group[~node_free], minlength=self.n_groups) > 0
+            fixed_groups = np.bincount(self.group[~self._node_free[self.nodes]], minlength=self.n_groups) > 0
             self._rotating, self._free_key = ~fixed_groups, key
         return self._rotating
 
     def advance(self, u: np.ndarray, free: np.ndarray, delta: np.ndarray, s: float) -> np.ndarray:
-        """u + s delta on the free DOFs ``free``, with each stiff body's rigid part turned exactly."""
+        """u + s delta on the free DOFs ``free``, with each stiff body's rigid part turned exactly
+        (and the nodes round it taking that turn's second-order part in part)."""
         out = u.copy()
         out[free] += s * delta
         if not self.n_groups or s == 0.0:
@@ -91,7 +126,8 @@ class StiffBodies:
         d_full = np.zeros(len(u))
         d_full[free] = delta
         D = d_full.reshape(-1, 3)[nodes]
-        x = self.X[nodes] + u.reshape(-1, 3)[nodes]
+        x3 = self.X + u.reshape(-1, 3)
+        x = x3[nodes]
         count = np.bincount(g, minlength=self.n_groups)[:, None].astype(float)
         count[count == 0] = 1.0
 
@@ -109,8 +145,11 @@ class StiffBodies:
         ok = np.linalg.det(J) > 1e-12 * np.einsum("kii->k", J) ** 3
         w = np.zeros_like(b)
         w[ok] = np.linalg.solve(J[ok], b[ok][:, :, None])[:, :, 0]
-        rigid = a[g] + np.cross(w[g], r)
-        step = s * a[g] + rotate(r, s * w[g]) - r + s * (D - rigid)
+        # the turn's second-order part, (R(s w) - I - s W) r, on the bodies (weight 1) and round them
+        take = rotating[self.w_group] & self._node_free[self.w_node]
+        wn, wg, wt = self.w_node[take], self.w_group[take], self.weight[take]
+        rj = x3[wn] - c[wg]
+        second = (rotate(rj, s * w[wg]) - rj - s * np.cross(w[wg], rj)) * wt[:, None]
         o3 = out.reshape(-1, 3)
-        o3[nodes] = u.reshape(-1, 3)[nodes] + step
+        np.add.at(o3, wn, second)
         return out
