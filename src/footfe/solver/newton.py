@@ -217,9 +217,7 @@ class _System:
         """The state a correction ``delta`` of the free DOFs reaches with step ``s``: u + s delta,
         except that stiff bodies take their rigid part as a finite rotation (footfe.solver.rigid)."""
         if self.stiff_bodies is None:
-            out = u.copy()
-            out[free] += s * delta
-            return out
+            return _straight(u, free, delta, s)
         return self.stiff_bodies.advance(u, free, delta, s)
 
     def __call__(self, u: np.ndarray, tangent: bool = True):
@@ -247,6 +245,12 @@ class _System:
                 r = fn(*args)
                 out = out or r
         return out
+
+
+def _straight(u: np.ndarray, free: np.ndarray, delta: np.ndarray, s: float) -> np.ndarray:
+    out = u.copy()
+    out[free] += s * delta
+    return out
 
 
 class _Partition:
@@ -867,7 +871,8 @@ def _line_search(system, u, delta, free, f_ext, opt, R0_free, tangent: bool = Tr
     are halved away; if even s = 1/16 inverts elements, InvertedElementsError propagates (-> cutback).
     """
     def evaluate(s):
-        return system(system.advance(u, free, delta, s), tangent=tangent)
+        # a system without stiff bodies (or a bare residual function) moves along the straight line
+        return system(getattr(system, "advance", _straight)(u, free, delta, s), tangent=tangent)
 
     s = 1.0
     for _ in range(5):
