@@ -96,19 +96,19 @@ class StiffBodies:
         peak = np.zeros(len(self.X))
         np.maximum.at(peak, self.w_node, self.weight)
         self.weight = self.weight * (peak / np.where(total > 0, total, 1.0))[self.w_node]
-        self._free_key: tuple | None = None
+        self._free: np.ndarray | None = None
         self._rotating = np.zeros(0, bool)
         self._node_free = np.zeros(0, bool)
 
     def _rotating_groups(self, free: np.ndarray, n_dof: int) -> np.ndarray:
-        key = (id(free), len(free))
-        if key != self._free_key:
+        # the free DOFs are one array per step; holding it keeps the identity test sound
+        if free is not self._free:
             is_free = np.zeros(n_dof, bool)
             is_free[free] = True
             self._node_free = is_free.reshape(-1, 3).all(axis=1)
             # a body with any prescribed DOF moves as Newton says (its turn is not free)
             fixed_groups = np.bincount(self.group[~self._node_free[self.nodes]], minlength=self.n_groups) > 0
-            self._rotating, self._free_key = ~fixed_groups, key
+            self._rotating, self._free = ~fixed_groups, free
         return self._rotating
 
     def advance(self, u: np.ndarray, free: np.ndarray, delta: np.ndarray, s: float) -> np.ndarray:
