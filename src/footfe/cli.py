@@ -203,6 +203,7 @@ def measured(
     """Compare a measured plantar pressure recording with a case's simulated sensor grid: align it (rotation,
     translation, mirror), resample it conserving force, and write measured_comparison.json / .csv,
     measured_aligned.csv, measured_difference.csv and measured_error.png into the case folder."""
+    from footfe.results.fields import INCOMPLETE
     from footfe.results.measured import compare_with_measured
 
     try:
@@ -221,8 +222,8 @@ def measured(
     except FootFEError as exc:
         _fail(str(exc))
     a, t = res["alignment"], res["totals"]
-    if res["files"][0].startswith("INCOMPLETE_"):
-        typer.echo(f"warning: {case_dir} did not converge; compared its last converged state, written as INCOMPLETE_measured_*", err=True)
+    if res["files"][0].startswith(INCOMPLETE):
+        typer.echo(f"warning: {case_dir} did not converge; compared its last converged state, written as {INCOMPLETE}measured_*", err=True)
     typer.echo(f"{file} -> {case_dir}: rotation {a['angle_deg']:.2f} deg, translation ({a['translation_mm'][0]:.1f}, "
                f"{a['translation_mm'][1]:.1f}) mm{', mirrored' if a['mirrored'] else ''}; force measured {t['measured_force_N']:.1f} N, "
                f"model {t['simulated_force_N']:.1f} N; RMSE {t['rmse_kPa']:.1f} kPa over loaded cells")

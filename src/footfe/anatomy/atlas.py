@@ -159,10 +159,11 @@ LIGAMENTS: tuple[Ligament, ...] = (
 #: The toes' interphalangeal joints (hallux IP, lesser PIP and DIP): each is a hinge held by two
 #: collateral ligaments and a plantar plate (Sarrafian ch. 4, "Interphalangeal articulations";
 #: Gray's ch. 84). The thesis's 134 elements stop at the metatarsophalangeal joints, which left
-#: every phalanx beyond the proximal one held by its cartilage layer and the tissue round it: at
-#: the standard resolution a distal phalanx pulled by the long flexor was nearly a mechanism (the
-#: line search cut Newton's steps there to 0.24-0.37 for 6 iterations; session 21). Placed with
-#: the other ligaments' material unless ``loading.interphalangeal_ligaments`` is false.
+#: every phalanx beyond the proximal one held by its cartilage layer and the tissue round it.
+#: They are here as anatomy, not for Newton: with them the standard mesh's crawl at the third
+#: distal phalanx (session 21) moved to the fifth proximal phalanx and the iteration counts did not
+#: fall (coarse 81 against 79; session 22); most are slack at the target. Placed with the other
+#: ligaments' material unless ``loading.interphalangeal_ligaments`` is false.
 #: The phalanges are 8-30 mm long, so the other ligaments' 12 mm reach would let a collateral
 #: arise anywhere along a middle phalanx (14 mm trusses from the fifth proximal phalanx's base).
 IP_REACH = 5.0

@@ -34,6 +34,7 @@ from footfe.model.checks import check_constraints
 from footfe.model.model import Model, Step
 from footfe.solver.assembly import Assembler, InvertedElementsError
 from footfe.solver.linalg import LinearSolver, coo_sum
+from footfe.solver.rigid import StiffBodies, straight
 
 
 TECHNIQUES = ("full newton", "quasi-newton")
@@ -217,7 +218,7 @@ class _System:
         """The state a correction ``delta`` of the free DOFs reaches with step ``s``: u + s delta,
         except that stiff bodies take their rigid part as a finite rotation (footfe.solver.rigid)."""
         if self.stiff_bodies is None:
-            return _straight(u, free, delta, s)
+            return straight(u, free, delta, s)
         return self.stiff_bodies.advance(u, free, delta, s)
 
     def __call__(self, u: np.ndarray, tangent: bool = True):
@@ -245,12 +246,6 @@ class _System:
                 r = fn(*args)
                 out = out or r
         return out
-
-
-def _straight(u: np.ndarray, free: np.ndarray, delta: np.ndarray, s: float) -> np.ndarray:
-    out = u.copy()
-    out[free] += s * delta
-    return out
 
 
 class _Partition:
@@ -398,8 +393,6 @@ class NewtonSolver:
         self.asm = Assembler(model, n_threads=opt.n_threads)
         self.system = _System(self.asm, contributions)
         if stiff_bodies:
-            from footfe.solver.rigid import StiffBodies
-
             self.system.stiff_bodies = StiffBodies(model.nodes, stiff_bodies)
         self.lin = LinearSolver(opt.backend)
         self.on_increment = on_increment
@@ -872,7 +865,7 @@ def _line_search(system, u, delta, free, f_ext, opt, R0_free, tangent: bool = Tr
     """
     def evaluate(s):
         # a system without stiff bodies (or a bare residual function) moves along the straight line
-        return system(getattr(system, "advance", _straight)(u, free, delta, s), tangent=tangent)
+        return system(getattr(system, "advance", straight)(u, free, delta, s), tangent=tangent)
 
     s = 1.0
     for _ in range(5):

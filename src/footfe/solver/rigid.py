@@ -24,7 +24,7 @@ The rest of the mesh is linear, so the turn's second-order part, (R(s w) - I - s
 jump from full on a body's nodes to none on its neighbours'. Across one element of size h that is a
 strain of about theta^2 |x - c| / h, harmless in soft tissue but not in the Achilles tendon
 (816 MPa) next to the turning calcaneus: at the standard resolution (h ~ 2 mm) its nodes 3 mm
-from the bone took 6-12 N of residual and the line search cut the steps to 0.4. So nodes within
+from the bone took 3-23 N of residual and the line search cut the steps to 0.4. So nodes within
 ``blend`` mm of a body take that part with the weight 1 - distance / blend (a weighted mean of the
 bodies near them), and the jump spreads over ``blend`` instead of h.
 
@@ -47,6 +47,13 @@ from typing import Sequence
 import numpy as np
 
 from footfe.errors import ModelError
+
+
+def straight(u: np.ndarray, free: np.ndarray, delta: np.ndarray, s: float) -> np.ndarray:
+    """u + s delta on the free DOFs ``free``: Newton's own update, for every node not in a body."""
+    out = u.copy()
+    out[free] += s * delta
+    return out
 
 
 def rotate(r: np.ndarray, theta: np.ndarray) -> np.ndarray:
@@ -114,8 +121,7 @@ class StiffBodies:
     def advance(self, u: np.ndarray, free: np.ndarray, delta: np.ndarray, s: float) -> np.ndarray:
         """u + s delta on the free DOFs ``free``, with each stiff body's rigid part turned exactly
         (and the nodes round it taking that turn's second-order part in part)."""
-        out = u.copy()
-        out[free] += s * delta
+        out = straight(u, free, delta, s)
         if not self.n_groups or s == 0.0:
             return out
         rotating = self._rotating_groups(free, len(u))
