@@ -499,6 +499,28 @@ def test_a_retried_increment_starts_from_the_facets_of_the_last_converged_one():
     assert (c.off != conv[1]).any()
 
 
+def test_an_increment_at_the_converged_load_and_state_keeps_its_facets():
+    """``begin_increment(u, renew=False)`` (a step's last increment iterated on at the same load,
+    footfe.solver.newton.NewtonSolver.run_step) keeps the facets and points off the converged
+    increment had, so its residual is the converged one's; the next renewal is then as usual."""
+    m, c, n_lo = _edge_model()
+    c.begin_increment(np.zeros(m.n_dof))
+    u = np.zeros_like(m.nodes)
+    u[n_lo:, 0] = 0.2  # the edge column 0.8 facets past its facets of the unloaded state
+    u[n_lo:, 2] = -0.5  # pressed into the layer
+    u = u.ravel()
+    f_conv = c.evaluate(u, False)[0]
+    c.accept_increment(u)
+    held = (c.small[0].copy(), c.off.copy())
+    c.begin_increment(u, renew=False)
+    assert np.array_equal(c.small[0], held[0]) and np.array_equal(c.off, held[1])
+    assert np.array_equal(c.evaluate(u, False)[0], f_conv)
+    c.accept_increment(u)
+    c.begin_increment(u)  # renewed: the edge column is switched off, its force gone
+    assert (c.off != held[1]).any()
+    assert np.abs(c.evaluate(u, False)[0] - f_conv).max() > 0.01 * np.abs(f_conv).max()
+
+
 def test_two_pass_contact_keeps_a_master_node_out_of_the_slave():
     """A fine master with one node raised 0.2 mm past bone-on-bone into a coarse slave facet:
     node-to-surface (the slave's four corner nodes, still at their 0.5 mm layer) feels nothing;

@@ -288,8 +288,15 @@ def test_a_step_its_monitor_ends_on_an_early_accepted_increment_iterates_that_st
                   contributions=[_LaggedSpring(10.0)])
     model = Model(nodes, [SolidBlock("c", tets, mat)], steps=[])
     full = Step("s", half.boundary, NodalLoads(3 * z1 + 2, np.full(len(z1), -0.5)), Incrementation(0.5, 1.0, 0.5, 0.5))
+    class Renewals(_LaggedSpring):
+        renewals: list = []
+
+        def begin_increment(self, u, renew=True):
+            self.renewals.append(renew)
+
+    spring = Renewals(10.0)
     solver = NewtonSolver(model, SolverOptions(**strict, max_iterations=14, force_norm_tol=3e-2, force_norm_after=2),
-                          contributions=[_LaggedSpring(10.0)])
+                          contributions=[spring])
     seen = []  # the state the monitor saw: the early-accepted one
     summ = solver.run_step(full, monitor=lambda t, rf, u: seen.append(u.reshape(-1, 3).copy()) or t)  # "there"
     first, last = solver.history[0], solver.history[-1]
@@ -297,6 +304,9 @@ def test_a_step_its_monitor_ends_on_an_early_accepted_increment_iterates_that_st
     assert len(solver.history) == 2 and last.dt == 0.0 and last.converged and not last.early
     assert summ.iterations == first.iterations + last.iterations
     assert summ.time_reached == pytest.approx(0.5)
+    # the iterating on keeps the converged increment's contact facets (a renewal there put 1077 N
+    # on the standard foot's talonavicular joint, from 0.05 N)
+    assert spring.renewals == [True, False]
     err, early_err = (np.abs(v - exact.u).max() / np.abs(exact.u).max() for v in (solver.u.reshape(-1, 3), seen[0]))
     assert err < 1e-3 and early_err > 10 * err, (err, early_err)  # measured 1.6e-4 and 7.9e-3
 

@@ -221,7 +221,7 @@ class _Augmented:
     def max_excess(self):
         return self.excess
 
-    def begin_increment(self, u):
+    def begin_increment(self, u, renew=True):
         if self._pending is not None and self.fail_once:
             self._failed = True  # the attempt with an update pending did not converge: this is its retry
         self._pending = None

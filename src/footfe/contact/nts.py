@@ -675,9 +675,11 @@ class NodeToSurface:
         f, K, _, sym = self._evaluate(u, tangent)
         return f, K, sym
 
-    def begin_increment(self, u_conv):
+    def begin_increment(self, u_conv, renew: bool = True):
+        """Start an increment from the converged ``u_conv``. ``renew=False``: an increment at the
+        converged one's load and state (a step's last increment iterated on to tighter criteria)
+        keeps its facets, so it starts in that equilibrium."""
         if self.small is not None and self.pair.renew_each_increment:
-            renew = True
             if not self._accepted and self.hold_on_retry:
                 # a retry at an unchanged load (the push-off's multiplier updates) starts again from
                 # the facets the last converged increment had, so it starts in that equilibrium (a
@@ -916,9 +918,9 @@ class TwoPass:
         (f1, K1, s1), (f2, K2, s2) = (c.evaluate(u, tangent) for c in self.passes)
         return f1 + f2, (coo_sum([K1, K2]) if tangent else None), s1 and s2
 
-    def begin_increment(self, u_conv):
+    def begin_increment(self, u_conv, renew: bool = True):
         for c in self.passes:
-            c.begin_increment(u_conv)
+            c.begin_increment(u_conv, renew)
 
     def accept_increment(self, u):
         for c in self.passes:

@@ -200,7 +200,8 @@ class _System:
 
     A contribution (e.g. a contact pair) provides ``evaluate(u, tangent) -> (f, K, symmetric)``
     with f (n_dof,) and K a sparse (n_dof, n_dof) matrix or None, and optionally
-    ``begin_increment(u)``, ``accept_increment(u)``, ``check_iteration() -> str | None`` (a reason
+    ``begin_increment(u, renew)`` (renew False: an increment at the last converged one's load and
+    state, which keeps its contact facets), ``accept_increment(u)``, ``check_iteration() -> str | None`` (a reason
     to refuse convergence, e.g. chattering contact status), ``status_changes() -> int`` (points whose
     status changed in the last iteration), ``end_iteration()`` (called after every iteration that
     did not converge) and ``coupled_bodies(model)``.
@@ -550,10 +551,12 @@ class NewtonSolver:
         if t >= T_stop * (1 - 1e-12) and summ.increments and self.history[-1].early:
             # the monitor ended the step on an increment the force criterion took early (it could
             # not know that one would be the last): the state the step reports is iterated on, at
-            # the same load, to the criteria of a step's last increment
+            # the same load, to the criteria of a step's last increment. With the joints' facets
+            # it converged with: renewed, they put 1077 N of residual on a talonavicular node of the
+            # standard foot (from 0.05 N), and the iterating on took 10 iterations (session 22)
             rec = IncrementRecord(step.name, summ.increments + 1, t, 0.0, 0, False)
             u_new, ok, f_new = _increment(system, self.lin, part, u, f_ext, dofs_c, uc_target, q_hist,
-                                          replace(opt, force_norm_after=None), rec, flux)
+                                          replace(opt, force_norm_after=None), rec, flux, renew=False)
             summ.iterations += rec.iterations
             self.history.append(rec)
             if self.on_increment:
@@ -668,14 +671,16 @@ def _force_scale(f_int: np.ndarray, flux_dofs: np.ndarray | None = None, asm=Non
     return max(q, float(getattr(asm, "force_scale", 0.0) or 0.0))
 
 
-def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt, rec, flux=None, u_pred=None):
+def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt, rec, flux=None, u_pred=None,
+               renew=True):
     """One increment; returns (u, converged, f_int). ``u_pred``: an extrapolated guess of the
     solution, taken as the start instead of ``u_conv`` when its residual is smaller than the force
     the first iteration from ``u_conv`` would correct (the imbalance of the new loads and of the
     prescribed motion, linearised); a guess that overshoots (a stiffening foot, an extrapolation
-    into contact) or inverts elements is dropped."""
+    into contact) or inverts elements is dropped. ``renew=False``: the contributions keep the
+    converged increment's contact facets (an increment at its load and state)."""
     free = part.free_dofs
-    system.hook("begin_increment", u_conv)
+    system.hook("begin_increment", u_conv, renew)
     try:
         f_int, K = system(u_conv, tangent=True)
     except InvertedElementsError as exc:  # cannot happen at a converged state unless u0 was bad
