@@ -125,6 +125,10 @@ def test_pad_volume_exact():
     pad = make_pad((0, 0, 30, 20), top_z=5.0, thickness=6.8, size=3.0)
     assert pad.volumes().sum() == pytest.approx(30 * 20 * 6.8)
     assert len(pad.surfaces["pad_top"]) == len(pad.surfaces["pad_bottom"]) == 2 * 10 * 7
+    # PAD_LAYERS elements through the thickness whatever the in-plane size (more did not change the
+    # push-off's peaks: see footfe.mesh.pad.PAD_LAYERS)
+    assert pad.info["layers"] == 3 and len(pad.nodes) == 11 * 8 * 4
+    assert make_pad((0, 0, 30, 20), top_z=5.0, thickness=6.8, size=1.0).info["layers"] == 3
 
 
 def test_tet_quality_regular():

@@ -24,12 +24,20 @@ from footfe.geometry import labels as L
 from footfe.mesh.tetmesh import TetMesh, tet_volumes
 
 
+#: elements through the pad's thickness. On one coarse push-off mesh 6 layers instead of 3 moved
+#: every region's peak pressure by under 0.4 % (MTH2 193.3 -> 193.7 kPa), its peak shear by under
+#: 1.1 %, the TMF found by 0.6 N, with the same 67 iterations (session 23). The standard pad (2 mm
+#: in plane) had 6, one 1.13 mm each: 69.5k of the model's 286.5k equations and 30 % of PARDISO's
+#: factorisation (6.9 s against 4.9 s without the pad's rows, on a tangent of that model)
+PAD_LAYERS = 3
+
+
 def make_pad(footprint: tuple[float, float, float, float], top_z: float, thickness: float = 6.8,
              size: float = 2.5, layers: int | None = None) -> TetMesh:
     """Mesh a pad over ``footprint = (xmin, ymin, xmax, ymax)`` (mm) with its top at ``top_z``.
 
-    ``size``: in-plane element edge (mm); ``layers``: elements through the thickness (default: about
-    ``size / 1.5`` thick each, at least 3).
+    ``size``: in-plane element edge (mm); ``layers``: elements through the thickness (default
+    ``PAD_LAYERS``).
     """
     xmin, ymin, xmax, ymax = (float(v) for v in footprint)
     if not (thickness > 0 and size > 0 and xmax > xmin and ymax > ymin):
@@ -37,7 +45,7 @@ def make_pad(footprint: tuple[float, float, float, float], top_z: float, thickne
                          f"thickness={thickness}, size={size}, footprint={footprint}")
     nx = max(1, int(np.ceil((xmax - xmin) / size)))
     ny = max(1, int(np.ceil((ymax - ymin) / size)))
-    nz = layers or max(3, int(np.ceil(thickness / (size / 1.5))))
+    nz = layers or PAD_LAYERS
     xs = np.linspace(xmin, xmax, nx + 1)
     ys = np.linspace(ymin, ymax, ny + 1)
     zs = np.linspace(top_z - thickness, top_z, nz + 1)
