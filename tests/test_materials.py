@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from footfe.errors import MaterialError
-from footfe.materials import (MATERIALS, Hyperfoam, LinearElastic, Ogden, TrussElastic, material_from_dict,
+from footfe.materials import (MATERIALS, Hyperfoam, LinearElastic, NeoHookean, Ogden, TrussElastic, material_from_dict,
                               plantar_tissue, plastazote)
 from footfe.materials.elastic import hooke_matrix
 from footfe.materials.principal import EQUAL_TOL, VOIGT_I, VOIGT_J, eigh3, eigh_lapack
@@ -28,6 +28,7 @@ MATS = {
     "plastazote": plastazote(),
     "foam_nu0": Hyperfoam((0.3,), (8.0,), (0.0,)),
     "svk_bone": LinearElastic(7300.0, 0.3),
+    "neohookean_bone": NeoHookean(7300.0, 0.3),
 }
 
 
@@ -238,7 +239,7 @@ def test_non_positive_C_is_reported():
 
 # ----------------------------------------------------------------------------------- closed forms
 @pytest.mark.parametrize("name", ["plantar_ogden", "plantar_ogden_febio", "ogden_2term", "neo_hookean", "plastazote",
-                                  "foam_nu0", "svk_bone"])
+                                  "foam_nu0", "svk_bone", "neohookean_bone"])
 @pytest.mark.parametrize("lam", [0.35, 0.6, 0.95, 1.05, 1.3])
 def test_uniaxial_closed_form_matches_kernel(name, lam):
     mat = MATS[name]
@@ -453,3 +454,30 @@ def test_febio_volumetric_term_pressure_small_strain_and_errors():
         Ogden((0.1,), (2.0,), (0.5,), volumetric="abacus")
     m = material_from_dict({"type": "ogden", "mu": [0.0375], "alpha": [5.5], "nu": 0.475, "volumetric": "FEBio"})
     assert m == feb
+
+
+def test_neo_hookean_bone_is_hooke_at_small_strain_and_cannot_be_squashed_flat():
+    """The compressible neo-Hookean law with Hooke's moduli: its stress differs from St
+    Venant-Kirchhoff's (LinearElastic) by a second-order term, under 3 x the largest strain relative
+    (measured 2.2-2.4 x at strains of 5e-4 and 7e-3), while
+    its energy grows without bound as J -> 0 where SVK's stays below 0.7 E: an element pressed flat by
+    a contact resists it (the SVK bone tet crushed to J = 0.0002 on the standard foot, session 23).
+    Drucker-stable over the full check range, where SVK is not; no ABAQUS keyword, said so."""
+    nh, svk = NeoHookean(7300.0, 0.3), LinearElastic(7300.0, 0.3)
+    F = np.eye(3) + 2e-4 * RNG.standard_normal((20, 3, 3))
+    C = np.einsum("nki,nkj->nij", F, F)
+    strain = np.abs(np.linalg.eigvalsh(0.5 * (C - np.eye(3)))).max()
+    S_nh, S_svk = nh.stress(C), svk.stress(C)
+    assert np.abs(S_nh - S_svk).max() <= 3.0 * strain * np.abs(S_svk).max()
+    for J in (1e-2, 1e-4, 1e-6):
+        Cs = C_from_stretches([[J, 1.0, 1.0]])  # squashed flat along one axis
+        assert svk.energy(Cs)[0] < 0.7 * 7300.0
+        assert nh.energy(Cs)[0] > 0.5 * nh.lame[0] * np.log(J) ** 2
+    assert nh.energy(C_from_stretches([[1e-6, 1.0, 1.0]]))[0] > 5 * nh.energy(C_from_stretches([[1e-2, 1.0, 1.0]]))[0]
+    assert nh.check_stability().ok
+    assert not svk.check_stability(strain_range=(-0.9, 1.0), volume_range=(0.1, 2.0), enforce=False).ok
+    assert material_from_dict({"type": "neo_hookean", "E": 7300.0, "nu": 0.3}) == nh
+    with pytest.raises(MaterialError, match="no ABAQUS/CalculiX keyword"):
+        nh.abaqus_keyword()
+    with pytest.raises(MaterialError, match="det C <= 0"):
+        nh.stress(np.diag([1.0, -1.0, 1.0])[None])

@@ -43,7 +43,12 @@ class PhantomConfig(_Strict):
 class MaterialsConfig(_Strict):
     """Material dicts as accepted by footfe.materials.material_from_dict (ABAQUS conventions)."""
 
-    bone: dict = {"type": "elastic", "E": 7300.0, "nu": 0.3}
+    bone: dict = Field({"type": "neo_hookean", "E": 7300.0, "nu": 0.3}, description=(
+        "thesis: linear elastic, E 7300 MPa, nu 0.3. neo_hookean: Hooke's law at small strain (the stresses 2.4 x the "
+        "strain apart, relative), and an element cannot be squashed flat; elastic (St Venant-Kirchhoff) let a joint "
+        "contact crush a standard-mesh navicular rim tet to J = 0.0002, and Newton then halved every correction "
+        "(session 23). Coarse baseline, one mesh: the same 67 iterations, TMF 4599.0 N against 4586.8 N, the "
+        "sub-MTH peaks within 0.5 %"))
     soft_tissue: dict = Field({"type": "ogden", "mu": [0.0375], "alpha": [5.5], "nu": 0.475, "volumetric": "febio"},
                               description=(
         "thesis Ogden (mu 0.0375 MPa, alpha 5.5; nu assumed); volumetric: febio = K/2 ((J^2-1)/2 - ln J), "

@@ -15,14 +15,14 @@ from __future__ import annotations
 import difflib
 
 from ..errors import MaterialError
-from .elastic import LinearElastic
+from .elastic import LinearElastic, NeoHookean
 from .hyperfoam import PLASTAZOTE, Hyperfoam, plastazote
 from .ogden import Ogden, plantar_tissue
 from .stability import StabilityReport, drucker_check
 from .truss import TrussElastic
 
 __all__ = [
-    "MATERIALS", "LinearElastic", "Ogden", "Hyperfoam", "TrussElastic", "PLASTAZOTE", "plastazote",
+    "MATERIALS", "LinearElastic", "NeoHookean", "Ogden", "Hyperfoam", "TrussElastic", "PLASTAZOTE", "plastazote",
     "plantar_tissue", "material_from_dict", "drucker_check", "StabilityReport",
 ]
 
@@ -32,6 +32,7 @@ MATERIALS = {"ELASTIC": LinearElastic, "OGDEN": Ogden, "HYPERFOAM": Hyperfoam}
 # type -> (required keys, optional keys); exactly one of each tuple in "one_of" must be given
 _SCHEMA = {
     "elastic": {"required": ("E", "nu"), "one_of": ()},
+    "neo_hookean": {"required": ("E", "nu"), "one_of": ()},
     "ogden": {"required": ("mu", "alpha"), "one_of": (("D", "nu"),), "optional": ("volumetric",)},
     "hyperfoam": {"required": ("mu", "alpha"), "one_of": (("nu", "beta"),)},
     "truss": {"required": ("E",), "one_of": (), "optional": ("nu", "no_compression", "slack_ratio")},
@@ -48,7 +49,8 @@ def _suggest(word: str, choices) -> str:
 def material_from_dict(d: dict):
     """Build a material from a config dict, e.g.
 
-    {"type": "elastic", "E": 7300, "nu": 0.3}
+    {"type": "elastic", "E": 7300, "nu": 0.3}                            (St Venant-Kirchhoff)
+    {"type": "neo_hookean", "E": 7300, "nu": 0.3}                        (compressible neo-Hookean, Hooke's moduli)
     {"type": "ogden", "mu": [0.0375], "alpha": [5.5], "nu": 0.475}        (or "D": [2.71]; "volumetric": "febio")
     {"type": "hyperfoam", "mu": [0.467, -0.11], "alpha": [15.5, 3.62], "beta": [0.021, -1.05]}  (or "nu")
     {"type": "truss", "E": 260, "nu": 0.4, "no_compression": true}
@@ -88,6 +90,8 @@ def material_from_dict(d: dict):
                             f"allowed keys: {sorted(allowed)}")
     if typ == "elastic":
         return LinearElastic(params["E"], params["nu"])
+    if typ == "neo_hookean":
+        return NeoHookean(params["E"], params["nu"])
     if typ == "truss":
         return TrussElastic(params["E"], params.get("nu", 0.3), bool(params.get("no_compression", True)),
                             params.get("slack_ratio", 0.0))

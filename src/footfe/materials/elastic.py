@@ -141,3 +141,90 @@ class LinearElastic:
 
         return drucker_check(self, strain_range=strain_range, volume_range=volume_range,
                              enforce=enforce, step=step)
+
+
+@dataclass(frozen=True)
+class NeoHookean(LinearElastic):
+    """Compressible neo-Hookean solid with Hooke's small-strain moduli E (MPa), nu (-) (Bonet & Wood,
+    Nonlinear Continuum Mechanics for Finite Element Analysis, 2nd ed., eqs. 6.28 and 6.40; FEBio's
+    ``neo-Hookean``), lambda and mu the Lame constants:
+
+        W = mu/2 (I1 - 3) - mu ln J + lambda/2 (ln J)^2
+        S = mu (I - C^-1) + lambda ln J C^-1
+        D = lambda C^-1 (x) C^-1 + (mu - lambda ln J) (C^-1_ik C^-1_jl + C^-1_il C^-1_jk)
+
+    Equal to St Venant-Kirchhoff (LinearElastic) to first order in the strain (their stresses differ
+    by about 2.4 x the largest principal strain, relative: 1.2 % at bone's 0.5 %), but W grows
+    without bound as J -> 0: an element cannot be squashed flat.
+    Why the foot's bones use it: on the standard phantom, St Venant-Kirchhoff let the joint contact
+    at the navicular's naviculocuneiform rim crush one bone tet (0.035 mm^3) to J = 0.0002 at 4.4 kN
+    of muscle force, and from there every Newton correction that moved its nodes inverted it, so the
+    line search halved each one and the residual only halved an iteration (session 23).
+    No ABAQUS keyword reproduces it (*HYPERELASTIC, NEO HOOKE splits off the volumetric part).
+
+    >>> import numpy as np
+    >>> m = NeoHookean(7300.0, 0.3)
+    >>> S, D = m.stress_tangent(np.eye(3)[None])
+    >>> round(float(D[0, 0, 0]), 1), round(float(D[0, 3, 3]), 1), float(np.abs(S).max())   # Hooke's at C = I
+    (9826.9, 2807.7, 0.0)
+    """
+
+    @classmethod
+    def from_abaqus(cls, options: dict, data: list[float]) -> "NeoHookean":  # pragma: no cover - not a deck material
+        raise MaterialError("the compressible neo-Hookean law has no ABAQUS/CalculiX keyword")
+
+    def abaqus_keyword(self) -> tuple[str, list[str]]:
+        raise MaterialError("the compressible neo-Hookean law (W = mu/2 (I1 - 3) - mu ln J + lambda/2 (ln J)^2) has no "
+                            "ABAQUS/CalculiX keyword (*HYPERELASTIC, NEO HOOKE splits off the volumetric part); write the "
+                            "deck with {type: elastic} (St Venant-Kirchhoff, the same at small strain)")
+
+    def _invariants(self, C):
+        C = as_C(C)
+        detC = np.linalg.det(C)
+        if np.any(detC <= 0.0):
+            raise MaterialError("neo-Hookean: det C <= 0 (an inverted element)")
+        return C, np.linalg.inv(C), 0.5 * np.log(detC)
+
+    def energy(self, C) -> np.ndarray:
+        C, _, lnJ = self._invariants(C)
+        lam, mu = self.lame
+        return 0.5 * mu * (np.einsum("nii->n", C) - 3.0) - mu * lnJ + 0.5 * lam * lnJ * lnJ
+
+    def stress(self, C) -> np.ndarray:
+        return self.stress_tangent(C)[0]
+
+    def stress_tangent(self, C) -> tuple[np.ndarray, np.ndarray]:
+        """(S (n,6), D (n,6,6)) in footfe's Voigt order, engineering shear strains."""
+        C, Ci, lnJ = self._invariants(C)
+        lam, mu = self.lame
+        S3 = mu * (np.eye(3)[None] - Ci) + (lam * lnJ)[:, None, None] * Ci
+        i, j = _VOIGT[:, 0], _VOIGT[:, 1]
+        S = S3[:, i, j]
+        cij = Ci[:, i, j]  # C^-1_ij over the Voigt pairs (n, 6)
+        # D_IJ = lam C^-1_ij C^-1_kl + (mu - lam ln J) (C^-1_ik C^-1_jl + C^-1_il C^-1_jk), I = (i, j), J = (k, l)
+        Cik = Ci[:, i[:, None], i[None, :]]
+        Cjl = Ci[:, j[:, None], j[None, :]]
+        Cil = Ci[:, i[:, None], j[None, :]]
+        Cjk = Ci[:, j[:, None], i[None, :]]
+        D = lam * cij[:, :, None] * cij[:, None, :] + (mu - lam * lnJ)[:, None, None] * (Cik * Cjl + Cil * Cjk)
+        return S, D
+
+    def _tau_A(self, e):
+        # principal form (Drucker check): tau_a = mu (lambda_a^2 - 1) + lam ln J, d tau_a / d ln lambda_b = 2 mu lambda_a^2 delta_ab + lam
+        c = np.exp(2.0 * e)
+        lam, mu = self.lame
+        tau = mu * (c - 1.0) + lam * e.sum(axis=0)
+        A = np.full((3, 3) + c.shape[1:], lam)
+        for a_ in range(3):
+            A[a_, a_] = A[a_, a_] + 2.0 * mu * c[a_]
+        return tau, A
+
+    def check_stability(self, strain_range=(-0.9, 1.0), volume_range=(0.1, 2.0), enforce=True, step=0.01):
+        """Drucker check over the full default range: the compressible neo-Hookean law is stable there."""
+        from .stability import drucker_check
+
+        return drucker_check(self, strain_range=strain_range, volume_range=volume_range, enforce=enforce, step=step)
+
+
+#: Voigt order [11, 22, 33, 12, 13, 23] as index pairs
+_VOIGT = np.array([[0, 0], [1, 1], [2, 2], [0, 1], [0, 2], [1, 2]])

@@ -73,6 +73,15 @@ def svk_nominal(E: float, nu: float, l1: float, l2: float, l3: float) -> tuple[f
     return tuple(x * (la * tr + 2 * G * e) for x, e in zip((l1, l2, l3), Eg))
 
 
+def neo_hookean_nominal(E: float, nu: float, l1: float, l2: float, l3: float) -> tuple[float, float, float]:
+    """Principal nominal stresses tau_a / lambda_a of the compressible neo-Hookean law (Bonet & Wood),
+    Kirchhoff tau_a = mu (lambda_a^2 - 1) + lam ln J."""
+    la = E * nu / ((1 + nu) * (1 - 2 * nu))
+    G = E / (2 * (1 + nu))
+    lnJ = math.log(l1 * l2 * l3)
+    return tuple((G * (x * x - 1.0) + la * lnJ) / x for x in (l1, l2, l3))
+
+
 def principal_nominal(material, l1: float, l2: float, l3: float) -> tuple[float, float, float]:
     """Principal nominal stresses of any footfe solid material (read from its parameters)."""
     name = type(material).__name__
@@ -82,7 +91,9 @@ def principal_nominal(material, l1: float, l2: float, l3: float) -> tuple[float,
         return hyperfoam_nominal(material.mu, material.alpha, material.nu, l1, l2, l3)
     if name == "LinearElastic":
         return svk_nominal(material.E, material.nu, l1, l2, l3)
-    raise MaterialError(f"no closed form for {name}; supported: Ogden, Hyperfoam, LinearElastic")
+    if name == "NeoHookean":
+        return neo_hookean_nominal(material.E, material.nu, l1, l2, l3)
+    raise MaterialError(f"no closed form for {name}; supported: Ogden, Hyperfoam, LinearElastic, NeoHookean")
 
 
 # ------------------------------------------------------------------------------ uniaxial stress
