@@ -199,3 +199,41 @@ def test_smoothing_removes_voxel_terraces():
     assert np.median(bone["raw"]) > 8.0 and np.median(skin["raw"]) > 8.0
     assert np.median(bone["full"]) < 3.0 and np.percentile(bone["full"], 90) < 10.0, np.median(bone["full"])
     assert np.median(skin["full"]) < 3.0 and np.percentile(skin["full"], 90) < 8.0, np.median(skin["full"])
+
+
+def test_tets_hinged_on_an_edge_are_removed_or_given_to_the_tissue_that_holds_them():
+    """footfe.mesh.smooth.remove_hinged_tets: a bone tet hanging on one edge of its bone (the
+    standard phantom's talocalcaneal spike) is removed with its two free nodes; a bone tet whose
+    only face neighbour is soft tissue becomes tissue; a tet that shares a face with its bone, and
+    every tet of a plain block, stays; no node is left unused."""
+    from footfe.geometry import labels as L
+    from footfe.mesh.smooth import remove_hinged_tets
+    from footfe.verification.box import box_tets
+
+    talus = L.label_of("talus")
+    nodes, tets = box_tets((2.0, 2.0, 1.0), (2, 2, 1))
+    lab = np.full(len(tets), talus, np.int32)
+    plain = TetMesh(nodes.copy(), tets.copy(), lab.copy())
+    assert remove_hinged_tets(plain) == {"relabelled": 0, "removed": 0} and len(plain.tets) == len(tets)
+    # a spike on the top edge (0,0,1)-(1,0,1): two new nodes above and in front of it
+    a = int(np.argmin(np.linalg.norm(nodes - [0.0, 0.0, 1.0], axis=1)))
+    b = int(np.argmin(np.linalg.norm(nodes - [1.0, 0.0, 1.0], axis=1)))
+    extra = np.array([[0.5, -0.5, 1.3], [0.5, 0.2, 1.6]])
+    n0 = len(nodes)
+    spike = np.array([[a, b, n0, n0 + 1]])
+    # a tissue tet on the top face of the cell at (1..2, 1..2), and a bone tet hanging on its top edge
+    top = [int(np.argmin(np.linalg.norm(nodes - p, axis=1))) for p in ([1.0, 1.0, 1.0], [2.0, 1.0, 1.0], [2.0, 2.0, 1.0])]
+    tissue = np.array([[top[0], top[1], top[2], n0 + 2]])
+    held = np.array([[top[1], top[2], n0 + 2, n0 + 3]])
+    allnodes = np.vstack([nodes, extra, [[1.7, 1.4, 1.8], [2.3, 1.6, 2.0]]])
+    T = np.vstack([tets, spike, tissue, held])
+    v = tet_volumes(allnodes, T)
+    T[v < 0] = T[v < 0][:, [0, 2, 1, 3]]
+    labels = np.concatenate([lab, [talus, L.SOFT_TISSUE, talus]]).astype(np.int32)
+    m = TetMesh(allnodes, T, labels)
+    out = remove_hinged_tets(m)
+    assert out == {"relabelled": 1, "removed": 1}
+    assert len(m.tets) == len(tets) + 2 and len(m.nodes) == len(allnodes) - 2  # the spike's two free nodes gone
+    assert (m.tet_label == L.SOFT_TISSUE).sum() == 2  # the tissue tet and the one it holds
+    assert np.all(tet_volumes(m.nodes, m.tets) > 0)
+    assert not np.isin(np.arange(len(m.nodes)), m.tets.ravel(), invert=True).any()  # no unused node

@@ -383,3 +383,44 @@ def collapse_surface_slivers(mesh, threshold: float = 2.0, min_radius_ratio: flo
     stats = {"surface_slivers": int(len(slivers)), "collapsed": int(done), "left": int(failed)}
     mesh.info.setdefault("sliver_collapse", stats)
     return stats
+
+
+def remove_hinged_tets(mesh, rounds: int = 5) -> dict:
+    """Tets held to their body by an edge or a vertex only, not by a face: such a tet turns about
+    its hinge at no cost, a zero-stiffness mode of the tangent that only a contact restrains. On
+    the standard phantom one talar tet (0.017 mm^3) on the talocalcaneal joint's master surface hung
+    on one edge; Newton's corrections there reached the 2 mm cap from a residual of 0.6 N, and the
+    residual jumped to 1.3 kN (session 23).
+
+    A bone tet sharing no face with its own bone becomes soft tissue when it shares one with the
+    tissue (it is tissue's now, held by that face), else it is removed; any other tet sharing no
+    face with any tet is removed. Repeated while a removal leaves new ones (at most ``rounds``
+    times). Nodes left unused are dropped (renumbered). Returns {"relabelled": n, "removed": n}.
+    Modifies ``mesh``; call it before the named surfaces are made."""
+    if mesh.surfaces or mesh.node_sets:
+        raise ValueError("remove_hinged_tets renumbers nodes: call it before the named surfaces are made")
+    relabelled = removed = 0
+    for _ in range(rounds):
+        tets, lab = mesh.tets, mesh.tet_label
+        _, owner, nb = face_table(tets, lab)
+        has = nb >= 0
+        nb_lab = lab[np.maximum(nb, 0)]
+        any_face = has.reshape(-1, 4).any(axis=1)
+        own_face = (has & (nb_lab == lab[owner])).reshape(-1, 4).any(axis=1)
+        tissue_face = (has & (nb_lab == L.SOFT_TISSUE)).reshape(-1, 4).any(axis=1)
+        bone = (lab >= 1) & (lab <= len(L.BONES))  # footfe.geometry.labels.is_bone
+        hinged = bone & ~own_face
+        relabel = hinged & tissue_face
+        drop = ~any_face | (hinged & ~tissue_face)
+        if not (relabel.any() or drop.any()):
+            break
+        lab = lab.copy()
+        lab[relabel] = L.SOFT_TISSUE
+        tets, lab = tets[~drop], lab[~drop]
+        used = np.unique(tets)
+        remap = np.full(len(mesh.nodes), -1, np.int64)
+        remap[used] = np.arange(len(used))
+        mesh.nodes, mesh.tets, mesh.tet_label = mesh.nodes[used], remap[tets], lab
+        relabelled += int(relabel.sum())
+        removed += int(drop.sum())
+    return {"relabelled": relabelled, "removed": removed}

@@ -510,6 +510,8 @@ def mesh_volume(labels: np.ndarray, affine: np.ndarray, preset: str | MeshPreset
         improve_slivers(mesh)
         collapse_surface_slivers(mesh)
         mesh.info["time_s"]["smoothing"] = time.perf_counter() - t_s
+    from footfe.mesh.smooth import remove_hinged_tets
+    mesh.info["hinged_tets"] = remove_hinged_tets(mesh)
     if with_surfaces:
         from footfe.mesh.surfaces import add_named_surfaces
         t3 = time.perf_counter()
