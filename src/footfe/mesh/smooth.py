@@ -389,8 +389,9 @@ def remove_hinged_tets(mesh, rounds: int = 5) -> dict:
     """Tets held to their body by an edge or a vertex only, not by a face: such a tet turns about
     its hinge at no cost, a zero-stiffness mode of the tangent that only a contact restrains. On
     the standard phantom one talar tet (0.017 mm^3) on the talocalcaneal joint's master surface hung
-    on one edge; Newton's corrections there reached the 2 mm cap from a residual of 0.6 N, and the
-    residual jumped to 1.3 kN (session 23).
+    on one edge; at 1.3 kN of muscle force an iteration that started from 0.6 N of residual needed
+    its correction scaled to the 2 mm cap, and the residual at that tet's free node jumped to 1.3 kN
+    (session 23).
 
     A bone tet sharing no face with its own bone becomes soft tissue when it shares one with the
     tissue (it is tissue's now, held by that face), else it is removed; any other tet sharing no
