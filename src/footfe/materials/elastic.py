@@ -179,11 +179,16 @@ class NeoHookean(LinearElastic):
                             "deck with {type: elastic} (St Venant-Kirchhoff, the same at small strain)")
 
     def _invariants(self, C):
+        """(C (n,3,3), C^-1 flattened (n,9), ln J (n,)): the inverse from the adjugate, about twice as
+        fast as np.linalg.inv on a stack of 3x3 (the bones' kernel runs on 160k tets at standard)."""
         C = as_C(C)
-        detC = np.linalg.det(C)
-        if np.any(detC <= 0.0):
+        a, b, c, d, e, f, g, h, k = (C.reshape(-1, 9)[:, q] for q in range(9))
+        A, B, Cc = e * k - f * h, f * g - d * k, d * h - e * g
+        det = a * A + b * B + c * Cc
+        if np.any(det <= 0.0):
             raise MaterialError("neo-Hookean: det C <= 0 (an inverted element)")
-        return C, np.linalg.inv(C), 0.5 * np.log(detC)
+        adj = np.stack([A, c * h - b * k, b * f - c * e, B, a * k - c * g, c * d - a * f, Cc, b * g - a * h, a * e - b * d], axis=1)
+        return C, adj / det[:, None], 0.5 * np.log(det)
 
     def energy(self, C) -> np.ndarray:
         C, _, lnJ = self._invariants(C)
@@ -195,19 +200,15 @@ class NeoHookean(LinearElastic):
 
     def stress_tangent(self, C) -> tuple[np.ndarray, np.ndarray]:
         """(S (n,6), D (n,6,6)) in footfe's Voigt order, engineering shear strains."""
-        C, Ci, lnJ = self._invariants(C)
+        _, Ci, lnJ = self._invariants(C)
         lam, mu = self.lame
-        S3 = mu * (np.eye(3)[None] - Ci) + (lam * lnJ)[:, None, None] * Ci
-        i, j = _VOIGT[:, 0], _VOIGT[:, 1]
-        S = S3[:, i, j]
-        cij = Ci[:, i, j]  # C^-1_ij over the Voigt pairs (n, 6)
+        cv = Ci[:, _VOIGT_FLAT]  # C^-1_ij over the Voigt pairs (n, 6)
+        S = (lam * lnJ - mu)[:, None] * cv
+        S[:, :3] += mu
         # D_IJ = lam C^-1_ij C^-1_kl + (mu - lam ln J) (C^-1_ik C^-1_jl + C^-1_il C^-1_jk), I = (i, j), J = (k, l)
-        Cik = Ci[:, i[:, None], i[None, :]]
-        Cjl = Ci[:, j[:, None], j[None, :]]
-        Cil = Ci[:, i[:, None], j[None, :]]
-        Cjk = Ci[:, j[:, None], i[None, :]]
-        D = lam * cij[:, :, None] * cij[:, None, :] + (mu - lam * lnJ)[:, None, None] * (Cik * Cjl + Cil * Cjk)
-        return S, D
+        D = lam * (cv[:, :, None] * cv[:, None, :]).reshape(-1, 36) + (mu - lam * lnJ)[:, None] * (
+            Ci[:, _IK] * Ci[:, _JL] + Ci[:, _IL] * Ci[:, _JK])
+        return S, D.reshape(-1, 6, 6)
 
     def _tau_A(self, e):
         # principal form (Drucker check): tau_a = mu (lambda_a^2 - 1) + lam ln J, d tau_a / d ln lambda_b = 2 mu lambda_a^2 delta_ab + lam
@@ -226,5 +227,9 @@ class NeoHookean(LinearElastic):
         return drucker_check(self, strain_range=strain_range, volume_range=volume_range, enforce=enforce, step=step)
 
 
-#: Voigt order [11, 22, 33, 12, 13, 23] as index pairs
+#: Voigt order [11, 22, 33, 12, 13, 23] as index pairs, their positions in a row-major 3x3, and for
+#: each of the 36 (I, J) = ((i, j), (k, l)) the positions of ik, jl, il and jk
 _VOIGT = np.array([[0, 0], [1, 1], [2, 2], [0, 1], [0, 2], [1, 2]])
+_VOIGT_FLAT = 3 * _VOIGT[:, 0] + _VOIGT[:, 1]
+_I, _J = _VOIGT[np.repeat(np.arange(6), 6)], _VOIGT[np.tile(np.arange(6), 6)]
+_IK, _JL, _IL, _JK = (3 * _I[:, 0] + _J[:, 0], 3 * _I[:, 1] + _J[:, 1], 3 * _I[:, 0] + _J[:, 1], 3 * _I[:, 1] + _J[:, 0])
