@@ -195,16 +195,23 @@ class NeoHookean(LinearElastic):
         lam, mu = self.lame
         return 0.5 * mu * (np.einsum("nii->n", C) - 3.0) - mu * lnJ + 0.5 * lam * lnJ * lnJ
 
+    def _stress(self, cv, lnJ) -> np.ndarray:
+        lam, mu = self.lame
+        S = (lam * lnJ - mu)[:, None] * cv
+        S[:, :3] += mu
+        return S
+
     def stress(self, C) -> np.ndarray:
-        return self.stress_tangent(C)[0]
+        """S (n,6), without the tangent (the residual-only assemblies of the line search)."""
+        _, Ci, lnJ = self._invariants(C)
+        return self._stress(Ci[:, _VOIGT_FLAT], lnJ)
 
     def stress_tangent(self, C) -> tuple[np.ndarray, np.ndarray]:
         """(S (n,6), D (n,6,6)) in footfe's Voigt order, engineering shear strains."""
         _, Ci, lnJ = self._invariants(C)
         lam, mu = self.lame
         cv = Ci[:, _VOIGT_FLAT]  # C^-1_ij over the Voigt pairs (n, 6)
-        S = (lam * lnJ - mu)[:, None] * cv
-        S[:, :3] += mu
+        S = self._stress(cv, lnJ)
         # D_IJ = lam C^-1_ij C^-1_kl + (mu - lam ln J) (C^-1_ik C^-1_jl + C^-1_il C^-1_jk), I = (i, j), J = (k, l)
         D = lam * (cv[:, :, None] * cv[:, None, :]).reshape(-1, 36) + (mu - lam * lnJ)[:, None] * (
             Ci[:, _IK] * Ci[:, _JL] + Ci[:, _IL] * Ci[:, _JK])
