@@ -707,6 +707,41 @@ def test_a_solver_resumed_with_the_saved_contact_history_goes_on_as_if_never_sto
     assert 1.3 <= float(resumed(False)[base, 0].mean()) / slip <= 1.6
 
 
+def test_a_solver_gone_back_to_a_saved_state_goes_on_as_if_it_had_never_left():
+    """NewtonSolver.saved_state / restore_state (the GRF search going back from an overshoot): a
+    frictional block pushed half way, saved, pushed all the way (its base slipping, its anchors
+    moved), then restored to the half-way state and pushed again ends where a solve that never
+    left does, to 1e-8 of the slip; the restored state's internal forces are the saved ones."""
+    from dataclasses import replace
+
+    from footfe.model.model import NodalLoads
+    from footfe.solver.newton import NewtonSolver
+
+    m = cv.friction_block_model(0.6, 0.3)
+    press, push = m.steps
+    n_press = len(press.loads.dofs)
+    vals = push.loads.values.copy()
+    vals[n_press:] *= 0.5
+    half = replace(push, name="half", loads=NodalLoads(push.loads.dofs, vals))
+    opt = SolverOptions(residual_tol=1e-9, displacement_tol=1e-9, max_iterations=25)
+    ref = NewtonSolver(m, opt)
+    for st in (press, half, push):
+        assert ref.run_step(st).converged
+    s = NewtonSolver(m, opt)
+    for st in (press, half):
+        assert s.run_step(st).converged
+    saved, f_half, f_int_half = s.saved_state(), s.f_prev.copy(), s.f_int.copy()
+    over = replace(push, name="over", loads=NodalLoads(push.loads.dofs, push.loads.values * np.r_[np.ones(n_press), np.full(len(vals) - n_press, 1.3)]))
+    assert s.run_step(over).converged
+    base = m.node_sets["BASE"]
+    slip = float(ref.u.reshape(-1, 3)[base, 0].mean())
+    assert float(s.u.reshape(-1, 3)[base, 0].mean()) > 1.2 * slip  # the premise: it went somewhere else
+    s.restore_state(saved, f_half)
+    assert np.array_equal(s.u, saved["u"]) and np.allclose(s.f_int, f_int_half, rtol=0, atol=1e-9 * np.abs(f_int_half).max())
+    assert s.run_step(push).converged
+    assert np.abs(s.u.reshape(-1, 3)[base, 0] - ref.u.reshape(-1, 3)[base, 0]).max() <= 1e-8 * slip
+
+
 def test_a_saved_contact_history_of_another_model_is_refused():
     from footfe.solver.newton import NewtonSolver
 

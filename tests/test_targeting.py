@@ -120,18 +120,32 @@ def test_a_later_trial_starts_with_the_increment_the_last_one_ended_on():
     assert np.isclose(second[0].dt * (end2 - t1), min(carried, (end2 - t1) / 2), rtol=1e-9), (second[0].dt, carried, t1, end2)
 
 
-def test_a_short_last_trial_is_one_increment():
-    """A correction trial smaller than the increment the last one ended on is solved in one
-    increment (the step's own maximum fraction would otherwise split it)."""
+def test_an_overshooting_increment_is_undone_and_the_target_reached_by_loading_on():
+    """An increment that lands the GRF past the tolerance is not unloaded from: the search goes
+    back to the last converged increment under the target (its displacements and contact history)
+    and loads on from there to the chord's TMF, in one increment. Checked against a search whose
+    step ends exactly at the TMF found: the same state (monotonic loading, nothing unloaded)."""
     toy = _Toy(initial_increment=0.05)
-    recs = []
+    recs, msgs, saved = [], [], []
     solver = NewtonSolver(toy.model, SolverOptions(), on_increment=recs.append)
-    r = find_tmf(toy, solver, target=1.0, rel_tol=1e-4, tmf0=1.0, max_trials=4)
-    short = [k for k in range(2, len(r.history) + 1)
-             if abs(r.history[k - 1][0] - r.history[k - 2][0]) < 0.05 * r.history[k - 2][0]]
-    assert short  # the secant's last corrections are small steps
-    for k in short:
-        assert len([x for x in recs if x.step == f"tmf trial {k}"]) == 1
+    r = find_tmf(toy, solver, target=1.0, rel_tol=1e-4, tmf0=1.0, max_trials=4, log=msgs.append,
+                 checkpoint=lambda u, t: saved.append(t))
+    assert r.converged and abs(r.grf[2] - 1.0) <= 1e-4, r.message
+    assert "over the target by more than 0.0%: back to the converged increment" in msgs[0], msgs
+    (t_back, g_back), (t_end, _) = r.history
+    assert g_back < 1.0 and t_back < t_end
+    # the going back is checkpointed (a resume starts from it), and only one increment loads on
+    assert saved[-2] == pytest.approx(t_back, rel=1e-12) and saved[-1] == pytest.approx(t_end, rel=1e-12)
+    assert len([x for x in recs if x.step == "tmf trial 2"]) == 1
+    unit = toy.loads(1.0).vector(toy.model.n_dof)
+    assert np.isclose(solver.f_prev @ unit / (unit @ unit), r.tmf, rtol=1e-12)
+    # an independent solve straight to that TMF (the toy has no history: the same equilibrium, to
+    # the force-norm criterion's 0.5 % of the residual that accepted the search's last increments:
+    # measured 1.8e-5 of the largest displacement)
+    toy2 = _Toy(initial_increment=0.05)
+    ref = NewtonSolver(toy2.model, SolverOptions())
+    assert ref.run_step(toy2.step("straight", r.tmf)).converged
+    assert np.allclose(ref.u, solver.u, rtol=0, atol=1e-4 * np.abs(ref.u).max())
 
 
 def test_the_landing_is_the_parabola_through_the_last_three_points_where_it_crosses_ahead():

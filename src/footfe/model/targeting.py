@@ -9,6 +9,13 @@ shortened to land on it (the secant through two landed 1 % short on the foot). T
 coarse phantom), so the secant through whole trials, as before, needed 4 trials where the
 landing needs one or two: the same increments to the target, without trials 3 and 4's.
 
+An increment that lands the GRF past the tolerance is undone: the search goes back to the last
+converged increment under the target (displacements and contact history) and loads on from there
+to the chord's TMF, so the state it ends on is one of monotonic loading, as the push-off's is. On
+the foot the skin's friction makes the GRF path-dependent: unloading from an overshoot took the
+standard phantom's GRF down 2.4 x as steeply as loading had raised it (session 23), so the secant
+missed and a third trial followed.
+
 A trial after the first starts with the load increment (in N of TMF) the last trial ended on, not
 with its step's initial fraction: the foot's stiffness does not reset between trials, and a
 restart at 5 % of a 3.5 kN trial costs a dozen needless increments.
@@ -21,7 +28,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from footfe.errors import SolverError
-from footfe.solver.newton import NewtonSolver
+from footfe.solver.newton import NewtonSolver, StopAsIs
 
 
 @dataclass
@@ -29,7 +36,8 @@ class TargetingResult:
     tmf: float
     grf: np.ndarray  # (3,) N, ground reaction on the foot at the final state
     converged: bool
-    history: list[tuple[float, float]] = field(default_factory=list)  # (TMF, vertical GRF) per trial
+    #: (TMF, vertical GRF) per trial; for a trial that overshot, the state the search went back to
+    history: list[tuple[float, float]] = field(default_factory=list)
     message: str = ""
 
 
@@ -89,9 +97,14 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
     points = list(hist)  # (TMF, GRF_z) at every converged increment
     warning = ""  # a settling that could not meet its tolerance
     carried = None  # size (N of TMF) of the increments the last trial ended on
+    n_dof = fm.model.n_dof
+    upper = None  # (TMF, GRF_z) of the last increment that overshot: the landing stays under it
     for k in range(1, max_trials + 1):
         start = hist[-1][0]
         loading = tmf > start
+        # the last converged state under the target of this loading trial, (TMF, GRF_z, state)
+        back = (start, hist[-1][1], solver.saved_state()) if loading else None
+        overshot = False
         # a loading trial runs past its guess and lets the monitor land it; unloading goes to the guess
         end = start + (reach if k == 1 else 2.0) * (tmf - start) if loading else tmf
         step = fm.step(f"tmf trial {k}", end, muscle_scale)
@@ -111,16 +124,28 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
                 minimum=min(inc.minimum, inc.minimum * guess)))
 
         def monitor(t, rf, u, start=start, end=end, T=step.incrementation.period, loading=loading):
+            nonlocal back, overshot
             points.append((start + (end - start) * t / T, float(fm.grf(rf)[2])))
             if progress:
                 progress(solver.history[-1], *points[-1])
+            if not loading:
+                if checkpoint:
+                    checkpoint(u, points[-1][0])
+                return None
+            if points[-1][1] > target * (1 + rel_tol):
+                overshot = True  # past the tolerance: the search goes back to ``back`` (no checkpoint of it)
+                return StopAsIs()
             if checkpoint:
                 checkpoint(u, points[-1][0])
-            if not loading:
-                return None
             if points[-1][1] >= target * (1 - 0.5 * rel_tol):
-                return t  # there (or past it: the next trial unloads)
+                return t  # there
+            back = (*points[-1], solver.saved_state(u))
             landing = _landing(points[-3:], target)
+            if upper is not None and upper[0] > points[-1][0]:
+                # under an overshoot already seen on this load path: no further than the chord to it
+                (t1, g1), (t2, g2) = points[-1], upper
+                chord = t1 + (target - g1) * (t2 - t1) / (g2 - g1) if g2 > g1 else 0.5 * (t1 + t2)
+                landing = chord if landing is None else min(landing, chord)
             return None if landing is None else (landing - start) / (end - start) * T
 
         n_rec = len(solver.history)
@@ -138,6 +163,24 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
                                    f"TMF trial {k} ({end:.1f} N) did not converge: {summ.message}; the state kept is its "
                                    f"last converged increment, TMF {reached:.1f} N (vertical GRF {grf[2]:.1f} N)")
         reached = start + (end - start) * summ.time_reached / step.incrementation.period
+        if overshot:
+            # go back to the last converged increment under the target and load again from there,
+            # to a TMF inside the bracket: the state kept is then one of monotonic loading, as the
+            # push-off's. Unloading from the overshoot instead leaves the skin's friction where the
+            # overshoot put it: on the standard foot that GRF fell 2.4 x as fast per N of TMF as it
+            # had risen, the secant missed, and a third trial followed (session 23)
+            over = points.pop()
+            t_b, g_b, state = back
+            solver.restore_state(state, fm.loads(t_b, muscle_scale).vector(n_dof))
+            if checkpoint:
+                checkpoint(solver.u, t_b)
+            upper = over
+            if log:
+                log(f"TMF trial {k}: TMF = {over[0]:.1f} N -> vertical GRF = {over[1]:.1f} N, over the target by more than "
+                    f"{rel_tol:.1%}: back to the converged increment at TMF {t_b:.1f} N (GRF {g_b:.1f} N), loading on from there")
+            hist.append((t_b, g_b))
+            tmf = t_b + (target - g_b) * (over[0] - t_b) / (over[1] - g_b) if over[1] > g_b else 0.5 * (t_b + over[0])
+            continue
         grf = fm.grf(solver.reactions())
         hist.append((reached, float(grf[2])))
         if on_trial:

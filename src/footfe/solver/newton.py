@@ -169,6 +169,13 @@ class IncrementRecord:
                 getattr(self, f.name).extend(getattr(later, f.name))
 
 
+@dataclass(frozen=True)
+class StopAsIs:
+    """A step monitor's answer that ends the step at the increment just converged, as it was
+    accepted: not iterated on to a last increment's criteria, because the caller will not keep it
+    (the GRF search going back from an increment that overshot its target)."""
+
+
 @dataclass
 class StepSummary:
     name: str
@@ -443,6 +450,21 @@ class NewtonSolver:
         self.f_int, _ = self.system(self.u, tangent=False)
         return True
 
+    def saved_state(self, u: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """A converged state to come back to (:meth:`restore_state`): the displacements ``u``
+        (default the solver's; a step monitor passes the increment's) and the contributions'
+        history there (contact anchors, status, facets, multipliers). Call it at the converged
+        increment it describes: the history is the contributions' current one."""
+        return {"u": np.array(self.u if u is None else u, float), **self.contribution_history()}
+
+    def restore_state(self, saved: dict[str, np.ndarray], f_prev: np.ndarray) -> None:
+        """Go back to a :meth:`saved_state`, whose external loads were ``f_prev``: the next step
+        starts from it as if nothing had been solved after it (its contact history included)."""
+        self.u = np.array(saved["u"], float)
+        self.f_prev = np.array(f_prev, float)
+        if not self.restore_contribution_history(saved):
+            self.f_int, _ = self.system(self.u, tangent=False)
+
     def reactions(self) -> np.ndarray:
         """Reaction forces (n_nodes, 3) at the DOFs prescribed in the last step: f_int - f_ext there."""
         rf = np.zeros(self.model.n_dof)
@@ -451,7 +473,8 @@ class NewtonSolver:
             rf[dofs_c] = self.f_int[dofs_c] - self.f_prev[dofs_c]
         return rf.reshape(-1, 3)
 
-    def run_step(self, step: Step, monitor: Callable[[float, np.ndarray, np.ndarray], float | None] | None = None) -> StepSummary:
+    def run_step(self, step: Step,
+                 monitor: Callable[[float, np.ndarray, np.ndarray], float | StopAsIs | None] | None = None) -> StepSummary:
         """Solve one step from the current state; on failure the state stays at the last converged increment.
 
         ``monitor(t, reactions, u)`` is called after every converged increment with the step time
@@ -459,7 +482,8 @@ class NewtonSolver:
         is to end instead of at its period (ABAQUS's *STATIC, STOP CONDITION; an output-controlled
         load, e.g. the push-off's muscle force that lands the ground reaction on its target). The
         increments that follow are shortened to land on it; a time already reached ends the step
-        there, converged, with the loads at that fraction."""
+        there, converged, with the loads at that fraction; :class:`StopAsIs` ends it there without
+        iterating an increment the force criterion accepted early on to the last one's criteria."""
         opt, system, n = _step_options(self.options, step), self.system, self.model.n_dof
         if opt.check_constraints and step not in self.model.steps:
             check_constraints(self.model, step, self.coupled)
@@ -485,6 +509,7 @@ class NewtonSolver:
         last = None  # (change of u, size) of the step's last converged increment
         small, small_dt = 0, opt.stall_fraction * min(inc.initial, inc.maximum)
         T_stop = T  # where the step ends: its period unless the monitor says otherwise
+        as_is = False  # the monitor ended the step with StopAsIs
         while t < T_stop * (1 - 1e-12):
             if summ.increments >= inc.max_increments:
                 summ.message = f"step {step.name!r}: maximum number of increments ({inc.max_increments}) reached at time {t:g}/{T:g}"
@@ -536,7 +561,8 @@ class NewtonSolver:
                     rf = np.zeros(n)
                     rf[dofs_c] = f_int[dofs_c] - f_ext[dofs_c]
                     stop = monitor(t, rf.reshape(-1, 3), u)
-                    T_stop = T if stop is None else min(T, max(float(stop), t))
+                    as_is = isinstance(stop, StopAsIs)
+                    T_stop = T if stop is None else t if as_is else min(T, max(float(stop), t))
             else:
                 summ.cutbacks += 1
                 easy_streak = 0
@@ -548,7 +574,7 @@ class NewtonSolver:
                         "converged one; reduce the load, refine the mesh or check the materials"
                     )
                     break
-        if t >= T_stop * (1 - 1e-12) and summ.increments and self.history[-1].early:
+        if t >= T_stop * (1 - 1e-12) and summ.increments and self.history[-1].early and not as_is:
             # the monitor ended the step on an increment the force criterion took early (it could
             # not know that one would be the last): the state the step reports is iterated on, at
             # the same load, to the criteria of a step's last increment. With the joints' facets
