@@ -311,6 +311,40 @@ def test_a_step_its_monitor_ends_on_an_early_accepted_increment_iterates_that_st
     assert err < 1e-3 and early_err > 10 * err, (err, early_err)  # measured 1.6e-4 and 7.9e-3
 
 
+def test_a_monitors_stop_as_is_ends_the_step_unsettled_and_a_restored_state_keeps_its_facets_once():
+    """StopAsIs ends the step at the increment just converged, early-accepted as it was (no
+    iterating on: the GRF search will go back from it); restore_state brings back the saved state,
+    and with keep_facets its next increment keeps the contacts' facets (begin_increment(renew=False)),
+    the one after renews."""
+    from footfe.solver.newton import NewtonSolver, StopAsIs
+
+    nodes, tets, mat = _cube(cells=2)
+    z0, z1 = faces(nodes, 2, 0.0), faces(nodes, 2, 1.0)
+    model = Model(nodes, [SolidBlock("c", tets, mat)], steps=[])
+    bc = Boundary.fixed(np.repeat(z0, 3), np.tile([0, 1, 2], len(z0)))
+    full = Step("s", bc, NodalLoads(3 * z1 + 2, np.full(len(z1), -0.5)), Incrementation(0.5, 1.0, 0.5, 0.5))
+
+    class Renewals(_LaggedSpring):
+        renewals: list = []
+
+        def begin_increment(self, u, renew=True):
+            self.renewals.append(renew)
+
+    spring = Renewals(10.0)
+    strict = dict(residual_tol=1e-10, residual_tol_slow=1e-10, displacement_tol=1e-10)
+    solver = NewtonSolver(model, SolverOptions(**strict, max_iterations=14, force_norm_tol=3e-2, force_norm_after=2),
+                          contributions=[spring])
+    saved, f0 = solver.saved_state(), solver.f_prev.copy()
+    summ = solver.run_step(full, monitor=lambda t, rf, u: StopAsIs())
+    assert summ.converged and summ.time_reached == pytest.approx(0.5)
+    assert len(solver.history) == 1 and solver.history[0].early  # not iterated on
+    assert spring.renewals == [True]
+    solver.restore_state(saved, f0, keep_facets=True)
+    assert np.array_equal(solver.u, saved["u"]) and np.array_equal(solver.f_prev, f0)
+    assert solver.run_step(full).converged
+    assert spring.renewals == [True, False, True]
+
+
 def test_growth_after_sets_how_many_easy_increments_in_a_row_grow_the_next():
     """A linear cube converges at once: every increment is easy, so with growth_after = 1 each one
     is 1.5 x the last (0.1, 0.15, 0.225, ...), with ABAQUS's 2 every second one."""

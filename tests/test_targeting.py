@@ -148,6 +148,25 @@ def test_an_overshooting_increment_is_undone_and_the_target_reached_by_loading_o
     assert np.allclose(ref.u, solver.u, rtol=0, atol=1e-4 * np.abs(ref.u).max())
 
 
+def test_a_grf_that_jumps_past_the_tolerance_band_is_still_landed_from_below():
+    """A GRF that jumps by 0.2 (four times the 5 % tolerance) once the state passes a threshold,
+    as a contact renewal made a two-pass push-off's jump by 23 N at the same TMF: the increment
+    that jumps past the band is undone, and the search loads on from below, accepting anywhere
+    inside the band once the overshoot has bracketed it (measured: GRF 0.958 after 2 trials)."""
+
+    class Jumpy(_Toy):
+        def grf(self, reactions):
+            g = super().grf(reactions)
+            return g + np.array([0.0, 0.0, 0.2]) * (g[2] > 0.97)
+
+    toy = Jumpy(initial_increment=0.05)
+    solver = NewtonSolver(toy.model, SolverOptions())
+    r = find_tmf(toy, solver, target=1.0, rel_tol=0.05, tmf0=1.0)
+    assert r.converged, r.message
+    assert 0.95 <= r.grf[2] <= 0.97  # under the jump: the only states inside the band
+    assert np.isclose(toy.grf(solver.reactions())[2], r.grf[2])
+
+
 def test_the_landing_is_the_parabola_through_the_last_three_points_where_it_crosses_ahead():
     """targeting._landing: a GRF that bends as g = 2 x - 0.1 x^2 meets 4.5 at x = 10 - sqrt(55) =
     2.5838 (the parabola through x = 1, 1.5, 2 is exact); the secant through the last two would

@@ -137,8 +137,9 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
                 return StopAsIs()
             if checkpoint:
                 checkpoint(u, points[-1][0])
-            if points[-1][1] >= target * (1 - 0.5 * rel_tol):
-                return t  # there
+            # there; once an overshoot has bracketed the target, anywhere inside the tolerance
+            if points[-1][1] >= target * (1 - (rel_tol if upper is not None else 0.5 * rel_tol)):
+                return t
             back = (*points[-1], solver.saved_state(u))
             landing = _landing(points[-3:], target)
             if upper is not None and upper[0] > points[-1][0]:
@@ -171,16 +172,32 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
             # had risen, the secant missed, and a third trial followed (session 23)
             over = points.pop()
             t_b, g_b, state = back
-            solver.restore_state(state, fm.loads(t_b, muscle_scale).vector(n_dof))
+            # its facets kept: renewed, the facets points slid past in the increment that converged
+            # there moved the GRF of a two-pass push-off by 23 N at the same TMF (session 24)
+            solver.restore_state(state, fm.loads(t_b, muscle_scale).vector(n_dof), keep_facets=True)
             if checkpoint:
                 checkpoint(solver.u, t_b)
             upper = over
+            within = abs(g_b - target) <= rel_tol * target
             if log:
                 log(f"TMF trial {k}: TMF = {over[0]:.1f} N -> vertical GRF = {over[1]:.1f} N, over the target by more than "
-                    f"{rel_tol:.1%}: back to the converged increment at TMF {t_b:.1f} N (GRF {g_b:.1f} N), loading on from there")
-            hist.append((t_b, g_b))
-            tmf = t_b + (target - g_b) * (over[0] - t_b) / (over[1] - g_b) if over[1] > g_b else 0.5 * (t_b + over[0])
-            continue
+                    f"{rel_tol:.1%}: back to the converged increment at TMF {t_b:.1f} N (GRF {g_b:.1f} N), "
+                    + ("within the tolerance: solved there to a last increment's criteria" if within else "loading on from there"))
+            if not within:
+                hist.append((t_b, g_b))
+                tmf = t_b + (target - g_b) * (over[0] - t_b) / (over[1] - g_b) if over[1] > g_b else 0.5 * (t_b + over[0])
+                continue
+            # one increment at the same load, to the criteria the step's last would have met
+            settle = fm.step(f"tmf trial {k} settled", t_b, muscle_scale)
+            settle = replace(settle, incrementation=replace(settle.incrementation, initial=1.0, maximum=1.0, minimum=1.0))
+            summ = solver.run_step(settle)
+            if not summ.converged:
+                grf = fm.grf(solver.reactions())
+                return TargetingResult(t_b, grf, False, hist[1:], f"the state at TMF {t_b:.1f} N, gone back to, did not "
+                                       f"converge again at its own load: {summ.message}")
+            if checkpoint:
+                checkpoint(solver.u, t_b)
+            reached = t_b
         grf = fm.grf(solver.reactions())
         hist.append((reached, float(grf[2])))
         if on_trial:

@@ -412,6 +412,7 @@ class NewtonSolver:
         self.f_int, _ = self.system(self.u, tangent=False)
         self.last_step: Step | None = None
         self._part: _Partition | None = None
+        self._renew_next = True  # False: the next increment keeps the contacts' facets (restore_state)
 
     @property
     def converged(self) -> bool:
@@ -457,13 +458,18 @@ class NewtonSolver:
         increment it describes: the history is the contributions' current one."""
         return {"u": np.array(self.u if u is None else u, float), **self.contribution_history()}
 
-    def restore_state(self, saved: dict[str, np.ndarray], f_prev: np.ndarray) -> None:
+    def restore_state(self, saved: dict[str, np.ndarray], f_prev: np.ndarray, keep_facets: bool = False) -> None:
         """Go back to a :meth:`saved_state`, whose external loads were ``f_prev``: the next step
-        starts from it as if nothing had been solved after it (its contact history included)."""
+        starts from it as if nothing had been solved after it (its contact history included).
+        ``keep_facets``: the next increment keeps the contacts' facets of that state instead of
+        renewing them, so that it starts in the state's equilibrium (a cut-back retry renews).
+        Renewed, the facets that points slid past during the increment that converged there move
+        the equilibrium: a two-pass push-off's GRF by 23 N at the same TMF (session 24)."""
         self.u = np.array(saved["u"], float)
         self.f_prev = np.array(f_prev, float)
         if not self.restore_contribution_history(saved):
             self.f_int, _ = self.system(self.u, tangent=False)
+        self._renew_next = not keep_facets
 
     def reactions(self) -> np.ndarray:
         """Reaction forces (n_nodes, 3) at the DOFs prescribed in the last step: f_int - f_ext there."""
@@ -533,7 +539,8 @@ class NewtonSolver:
             else:
                 u_pred = u + (dt / last[1]) * last[0] if opt.extrapolate and last is not None else None
                 u_new, ok, f_new = _increment(system, self.lin, part, u, f_ext, dofs_c, uc_target, q_hist, opt_i, rec,
-                                              flux, u_pred)
+                                              flux, u_pred, renew=self._renew_next)
+            self._renew_next = True
             damped = 0 if not ok else (None if damped is None else damped + 1)
             summ.iterations += rec.iterations
             self.history.append(rec)
