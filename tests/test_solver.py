@@ -391,6 +391,37 @@ def test_stabilised_first_increment_ends_at_the_exact_equilibrium_of_a_mechanism
     assert "stages" not in first                                     # released at once
 
 
+def test_a_solver_resumed_at_a_loaded_state_does_not_stabilise_its_first_increment():
+    """The string of the test above solved half way and resumed by a fresh solver from that state
+    and its load (footfe run --resume): the state is an equilibrium, not a mechanism, so its first
+    increment is plain Newton (no springs, no release stage), and it still ends at the closed form."""
+    from dataclasses import replace
+
+    from scipy.optimize import brentq
+
+    from footfe.materials.truss import TrussElastic
+    from footfe.model.model import TrussBlock
+    from footfe.solver.newton import NewtonSolver
+
+    L, E, A, F = 100.0, 260.0, 18.4, 50.0
+    nodes = np.array([[-L, 0, 0], [0, 0, 0], [L, 0, 0.0]])
+    string = TrussBlock("string", np.array([[0, 1], [1, 2]]), TrussElastic(E, smoothing=1e-3), A)
+    bc = Boundary(np.array([0, 0, 0, 2, 2, 2, 1]), np.array([0, 1, 2, 0, 1, 2, 2]), np.zeros(7))
+    full = Step("pull", bc, NodalLoads(np.array([4]), np.array([F])), Incrementation(0.5, 1.0, 1e-3, 1.0))
+    half = replace(full, loads=NodalLoads(np.array([4]), np.array([F / 2])))
+    model = Model(nodes, [], [string], steps=[])
+    opt = SolverOptions(stabilize=1e-2, check_constraints=False, residual_tol=1e-8)
+    first = NewtonSolver(model, opt)
+    assert first.run_step(half).converged and first.history[0].reason.startswith("stabilised")
+    recs = []
+    resumed = NewtonSolver(model, opt, u0=first.u.copy(), on_increment=recs.append)
+    resumed.f_prev = first.f_prev.copy()
+    assert resumed.run_step(full).converged
+    assert all("stabilised" not in r.reason for r in recs)
+    v = brentq(lambda v: 2 * E * A * (np.hypot(L, v) / L - 1) * v / np.hypot(L, v) - F, 1e-6, L)
+    assert resumed.u.reshape(-1, 3)[1, 1] == pytest.approx(v, rel=1e-7)
+
+
 def test_a_failed_one_step_spring_release_is_retried_in_decades_from_the_held_state(monkeypatch):
     """When the springs' release at once fails, the held state is released again through x0.1 and
     x0.01 and still ends at the exact equilibrium (the string of the test above), saying so."""

@@ -534,7 +534,10 @@ class NewtonSolver:
             opt_i = (replace(opt, line_search=True) if damped is not None and (lsc is None or damped < lsc) else opt)
             if t + dt >= T_stop * (1 - 1e-12):
                 opt_i = replace(opt_i, force_norm_after=None)  # the step's last: the state it reports
-            if opt.stabilize is not None and not any(r.converged for r in self.history):
+            # only the first increment from an unloaded state: a resumed or restored loaded state is
+            # an equilibrium whose contacts have closed, and held and released there it cost a
+            # whole release stage on every resume (the coarse push-off: 14 iterations)
+            if opt.stabilize is not None and not any(r.converged for r in self.history) and not self.f_prev.any():
                 u_new, ok, f_new = self._stabilised_increment(part, u, f_ext, dofs_c, uc_target, q_hist, rec, flux, opt)
             else:
                 u_pred = u + (dt / last[1]) * last[0] if opt.extrapolate and last is not None else None
