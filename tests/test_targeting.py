@@ -167,6 +167,29 @@ def test_a_grf_that_jumps_past_the_tolerance_band_is_still_landed_from_below():
     assert np.isclose(toy.grf(solver.reactions())[2], r.grf[2])
 
 
+def test_an_overshoot_whose_last_state_under_it_is_inside_the_tolerance_ends_there():
+    """The last increment under the target already inside the 10 % band (GRF 0.925, under the
+    monitor's 0.95 that ends a trial) and the next one past it (a jump of 0.3 once the GRF passes
+    0.94): the search goes back to that state and ends there, iterated on at its own load with the
+    facets it converged with, to a last increment's criteria."""
+
+    class Jumpy(_Toy):
+        def grf(self, reactions):
+            g = super().grf(reactions)
+            return g + np.array([0.0, 0.0, 0.3]) * (g[2] > 0.94)
+
+    toy = Jumpy(initial_increment=0.1)
+    recs, msgs = [], []
+    solver = NewtonSolver(toy.model, SolverOptions(), on_increment=recs.append)
+    r = find_tmf(toy, solver, target=1.0, rel_tol=0.1, tmf0=1.0, log=msgs.append)
+    assert r.converged, r.message
+    assert any("within the tolerance: solved there" in m for m in msgs), msgs
+    assert 0.9 <= r.grf[2] <= 0.94 and r.history[-1][1] == pytest.approx(r.grf[2])
+    settled = [x for x in recs if x.step == "tmf trial 1 settled"]
+    assert len(settled) == 1 and settled[0].converged and not settled[0].early
+    assert np.isclose(toy.grf(solver.reactions())[2], r.grf[2])
+
+
 def test_the_landing_is_the_parabola_through_the_last_three_points_where_it_crosses_ahead():
     """targeting._landing: a GRF that bends as g = 2 x - 0.1 x^2 meets 4.5 at x = 10 - sqrt(55) =
     2.5838 (the parabola through x = 1, 1.5, 2 is exact); the secant through the last two would

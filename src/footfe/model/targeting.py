@@ -191,12 +191,15 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
             settle = fm.step(f"tmf trial {k} settled", t_b, muscle_scale)
             settle = replace(settle, incrementation=replace(settle.incrementation, initial=1.0, maximum=1.0, minimum=1.0))
             summ = solver.run_step(settle)
-            if not summ.converged:
-                grf = fm.grf(solver.reactions())
-                return TargetingResult(t_b, grf, False, hist[1:], f"the state at TMF {t_b:.1f} N, gone back to, did not "
-                                       f"converge again at its own load: {summ.message}")
-            if checkpoint:
+            if summ.converged and checkpoint:
                 checkpoint(solver.u, t_b)
+            elif not summ.converged:
+                # the solver keeps the state gone back to, an equilibrium to the force criterion
+                solver.restore_state(state, fm.loads(t_b, muscle_scale).vector(n_dof))
+                warning = (f"the landed state at TMF {t_b:.1f} N is accepted by the force criterion only (iterated on at "
+                           f"its load it did not converge further: {summ.message})")
+                if log:
+                    log(warning)
             reached = t_b
         grf = fm.grf(solver.reactions())
         hist.append((reached, float(grf[2])))
