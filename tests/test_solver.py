@@ -311,6 +311,41 @@ def test_a_step_its_monitor_ends_on_an_early_accepted_increment_iterates_that_st
     assert err < 1e-3 and early_err > 10 * err, (err, early_err)  # measured 1.6e-4 and 7.9e-3
 
 
+def test_the_iterating_on_measures_its_correction_against_the_whole_increment(monkeypatch):
+    """The iterating on continues the increment the force criterion accepted early, so ABAQUS's
+    correction criterion (c <= C_n Du_max) takes Du over that whole increment. Measured from the
+    early-accepted end instead, Du is the corrections themselves and the criterion asks for a
+    hundredfold fall: on the slowly converging cube 10 iterations (settled by slow_after) against 8,
+    the state within 1e-3 of the exact solution either way (measured 3.4e-4 and 1.6e-4)."""
+    import footfe.solver.newton as nw
+    from footfe.solver.newton import NewtonSolver
+
+    nodes, tets, mat = _cube(cells=2)
+    z0, z1 = faces(nodes, 2, 0.0), faces(nodes, 2, 1.0)
+    bc = Boundary.fixed(np.repeat(z0, 3), np.tile([0, 1, 2], len(z0)))
+    half = Step("s", bc, NodalLoads(3 * z1 + 2, np.full(len(z1), -0.25)), Incrementation(1.0, 1.0, 0.5, 1.0))
+    strict = dict(residual_tol=1e-10, residual_tol_slow=1e-10, displacement_tol=1e-10)
+    exact = solve(Model(nodes, [SolidBlock("c", tets, mat)], steps=[half]), SolverOptions(**strict, max_iterations=80),
+                  contributions=[_LaggedSpring(10.0)])
+    full = Step("s", bc, NodalLoads(3 * z1 + 2, np.full(len(z1), -0.5)), Incrementation(0.5, 1.0, 0.5, 0.5))
+    real = nw._increment
+
+    def iterated_on(whole: bool):
+        monkeypatch.setattr(nw, "_increment", real if whole else (lambda *a, **k: real(*a, **{**k, "du_before": None})))
+        solver = NewtonSolver(Model(nodes, [SolidBlock("c", tets, mat)], steps=[]),
+                              SolverOptions(max_iterations=30, force_norm_tol=3e-2, force_norm_after=2),
+                              contributions=[_LaggedSpring(10.0)])
+        assert solver.run_step(full, monitor=lambda t, rf, u: t).converged
+        first, last = solver.history
+        assert first.early and last.dt == 0.0 and last.converged
+        err = np.abs(solver.u.reshape(-1, 3) - exact.u).max() / np.abs(exact.u).max()
+        return last.iterations, err
+
+    (n_whole, err_whole), (n_end, err_end) = iterated_on(True), iterated_on(False)
+    assert n_whole < n_end and n_end == 10
+    assert err_whole < 1e-3 and err_end < 1e-3
+
+
 def test_a_monitors_stop_as_is_ends_the_step_unsettled_and_a_restored_state_keeps_its_facets_once():
     """StopAsIs ends the step at the increment just converged, early-accepted as it was (no
     iterating on: the GRF search will go back from it); restore_state brings back the saved state,
@@ -467,7 +502,7 @@ def test_a_crawling_step_stops_with_a_report_after_stall_increments(monkeypatch)
     from footfe.model.model import Incrementation
     from footfe.verification.cases import cantilever_model
 
-    def only_tiny(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt, rec, flux=None, u_pred=None):
+    def only_tiny(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt, rec, flux=None, u_pred=None, **kw):
         rec.iterations = 3
         if rec.dt <= 0.004:
             rec.converged = True
@@ -731,7 +766,7 @@ def test_after_a_cutback_the_line_search_runs_for_line_search_on_cutback_increme
     for lsc, expected in ((4, [False, False] + [True] * 4 + [False] * 6), (None, [False, False] + [True] * 10)):
         calls = []
 
-        def fake(system, lin, part, u_conv, *a, calls=calls):
+        def fake(system, lin, part, u_conv, *a, calls=calls, **kw):
             opt = a[4]
             calls.append(opt.line_search)
             if len(calls) == 2:

@@ -592,7 +592,8 @@ class NewtonSolver:
             # standard foot (from 0.05 N), and the iterating on took 10 iterations (session 22)
             rec = IncrementRecord(step.name, summ.increments + 1, t, 0.0, 0, False)
             u_new, ok, f_new = _increment(system, self.lin, part, u, f_ext, dofs_c, uc_target, q_hist,
-                                          replace(opt, force_norm_after=None), rec, flux, renew=False)
+                                          replace(opt, force_norm_after=None), rec, flux, renew=False,
+                                          du_before=last[0] if last is not None else None)
             summ.iterations += rec.iterations
             self.history.append(rec)
             if self.on_increment:
@@ -708,13 +709,18 @@ def _force_scale(f_int: np.ndarray, flux_dofs: np.ndarray | None = None, asm=Non
 
 
 def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt, rec, flux=None, u_pred=None,
-               renew=True):
+               renew=True, du_before=None):
     """One increment; returns (u, converged, f_int). ``u_pred``: an extrapolated guess of the
     solution, taken as the start instead of ``u_conv`` when its residual is smaller than the force
     the first iteration from ``u_conv`` would correct (the imbalance of the new loads and of the
     prescribed motion, linearised); a guess that overshoots (a stiffening foot, an extrapolation
     into contact) or inverts elements is dropped. ``renew=False``: the contributions keep the
-    converged increment's contact facets (an increment at its load and state)."""
+    converged increment's contact facets (an increment at its load and state). ``du_before``: the
+    displacement change an early-accepted increment at this load already made, which this one
+    continues: the correction criterion's increment (ABAQUS's C_n Du_max) is measured from that
+    increment's start, not from its early-accepted end (there Du is the corrections themselves, and
+    the criterion asked for a hundredfold fall: 8 iterations from 0.007 N to 8e-6 N on the standard
+    foot, session 24)."""
     free = part.free_dofs
     system.hook("begin_increment", u_conv, renew)
     try:
@@ -793,7 +799,7 @@ def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt,
         worst = int(np.argmax(a_R)) if len(free) else -1
         r_max = float(a_R[worst]) if len(free) else 0.0
         c_max = float(np.abs(s * delta).max()) if len(free) else 0.0
-        du_max = float(np.abs(u - u_conv).max())
+        du_max = float(np.abs(u - u_conv if du_before is None else u - u_conv + du_before).max())
         q = np.mean([*q_hist, _force_scale(f_int, flux, system.asm)])
         rec.residuals.append(r_max)
         rec.corrections.append(c_max)
