@@ -19,6 +19,9 @@
 #   iterations). The baseline alone, final code: 4 min 06 s, 1.63 GB, TMF 4621.5 N, 4 updates,
 #   worst 0.14 mm. Still over the main job's 3 minutes, and one talar node under the plafond's rim
 #   carries 465 N at 1.9 GPa, so not the default yet either.
+#   Session 24 (the search undoes an increment that overshoots instead of unloading), the baseline
+#   on a fresh mesh: TMF 4540.3 N -> 622.0 N, 121 iterations, 4 updates, worst 0.146 mm; 5 min 10 s
+#   beside a standard run.
 phantom:
   plafond_rim: 3.0
 materials:
