@@ -661,25 +661,31 @@ def test_two_pass_augmentation_switches_reach_both_passes():
     assert all(c.augment and c.force_augment and c.relaxation == 0.25 for c in two.passes)
 
 
+def _friction_push(scale: float = 0.5):
+    """The frictional block of cv.friction_block_model (mu 0.3, pressed, then pushed at 0.6 of its
+    friction limit) and that push with its tangential load scaled by ``scale``: (model, press,
+    scaled push, push, solver options)."""
+    from dataclasses import replace
+
+    from footfe.model.model import NodalLoads
+
+    m = cv.friction_block_model(0.6, 0.3)
+    press, push = m.steps
+    vals = push.loads.values.copy()
+    vals[len(press.loads.dofs):] *= scale
+    part = replace(push, name=f"push x{scale:g}", loads=NodalLoads(push.loads.dofs, vals))
+    return m, press, part, push, SolverOptions(residual_tol=1e-9, displacement_tol=1e-9, max_iterations=25)
+
+
 def test_a_solver_resumed_with_the_saved_contact_history_goes_on_as_if_never_stopped():
     """A checkpoint (u, the load, NewtonSolver.contribution_history) taken half way through a
     frictional push lets a fresh solver finish the push exactly where an uninterrupted one ends:
     the block sticks at T = 0.6 mu N, its base displaced by the elastic slip tau / k_t. Resumed
     without the history the stick anchors restart at the half-pushed points with no shear, so the
     block slips another half of that (the failure a loaded push-off resume had: 441 N of residual)."""
-    from dataclasses import replace
-
-    from footfe.model.model import NodalLoads
     from footfe.solver.newton import NewtonSolver
 
-    m = cv.friction_block_model(0.6, 0.3)
-    press, push = m.steps
-    n_press = len(press.loads.dofs)
-    vals = push.loads.values.copy()
-    vals[n_press:] *= 0.5
-    half = replace(push, name="half", loads=NodalLoads(push.loads.dofs, vals))
-    opt = SolverOptions(residual_tol=1e-9, displacement_tol=1e-9, max_iterations=25)
-
+    m, press, half, push, opt = _friction_push(0.5)
     ref = NewtonSolver(m, opt)
     for st in (press, half, push):
         assert ref.run_step(st).converged
@@ -712,18 +718,10 @@ def test_a_solver_gone_back_to_a_saved_state_goes_on_as_if_it_had_never_left():
     frictional block pushed half way, saved, pushed all the way (its base slipping, its anchors
     moved), then restored to the half-way state and pushed again ends where a solve that never
     left does, to 1e-8 of the slip; the restored state's internal forces are the saved ones."""
-    from dataclasses import replace
-
-    from footfe.model.model import NodalLoads
     from footfe.solver.newton import NewtonSolver
 
-    m = cv.friction_block_model(0.6, 0.3)
-    press, push = m.steps
-    n_press = len(press.loads.dofs)
-    vals = push.loads.values.copy()
-    vals[n_press:] *= 0.5
-    half = replace(push, name="half", loads=NodalLoads(push.loads.dofs, vals))
-    opt = SolverOptions(residual_tol=1e-9, displacement_tol=1e-9, max_iterations=25)
+    m, press, half, push, opt = _friction_push(0.5)
+    over = _friction_push(1.3)[2]
     ref = NewtonSolver(m, opt)
     for st in (press, half, push):
         assert ref.run_step(st).converged
@@ -731,7 +729,6 @@ def test_a_solver_gone_back_to_a_saved_state_goes_on_as_if_it_had_never_left():
     for st in (press, half):
         assert s.run_step(st).converged
     saved, f_half, f_int_half = s.saved_state(), s.f_prev.copy(), s.f_int.copy()
-    over = replace(push, name="over", loads=NodalLoads(push.loads.dofs, push.loads.values * np.r_[np.ones(n_press), np.full(len(vals) - n_press, 1.3)]))
     assert s.run_step(over).converged
     base = m.node_sets["BASE"]
     slip = float(ref.u.reshape(-1, 3)[base, 0].mean())

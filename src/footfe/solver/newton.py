@@ -535,8 +535,8 @@ class NewtonSolver:
             if t + dt >= T_stop * (1 - 1e-12):
                 opt_i = replace(opt_i, force_norm_after=None)  # the step's last: the state it reports
             # only the first increment from an unloaded state: a resumed or restored loaded state is
-            # an equilibrium whose contacts have closed, and held and released there it cost a
-            # whole release stage on every resume (the coarse push-off: 14 iterations)
+            # an equilibrium whose contacts have closed, and held and released there it paid a
+            # release stage on every resume
             if opt.stabilize is not None and not any(r.converged for r in self.history) and not self.f_prev.any():
                 u_new, ok, f_new = self._stabilised_increment(part, u, f_ext, dofs_c, uc_target, q_hist, rec, flux, opt)
             else:
