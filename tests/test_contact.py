@@ -677,6 +677,13 @@ def _friction_push(scale: float = 0.5):
     return m, press, part, push, SolverOptions(residual_tol=1e-9, displacement_tol=1e-9, max_iterations=25)
 
 
+def _solved(solver, *steps):
+    """``solver`` after running ``steps`` in turn, each converged."""
+    for st in steps:
+        assert solver.run_step(st).converged
+    return solver
+
+
 def test_a_solver_resumed_with_the_saved_contact_history_goes_on_as_if_never_stopped():
     """A checkpoint (u, the load, NewtonSolver.contribution_history) taken half way through a
     frictional push lets a fresh solver finish the push exactly where an uninterrupted one ends:
@@ -686,13 +693,9 @@ def test_a_solver_resumed_with_the_saved_contact_history_goes_on_as_if_never_sto
     from footfe.solver.newton import NewtonSolver
 
     m, press, half, push, opt = _friction_push(0.5)
-    ref = NewtonSolver(m, opt)
-    for st in (press, half, push):
-        assert ref.run_step(st).converged
-    first = NewtonSolver(m, opt)
-    for st in (press, half):
-        assert first.run_step(st).converged
-    saved = {"u": first.u.copy(), **first.contribution_history()}
+    ref = _solved(NewtonSolver(m, opt), press, half, push)
+    first = _solved(NewtonSolver(m, opt), press, half)
+    saved = first.saved_state()
     assert any(k.endswith(":anchor_bary") for k in saved) and any(k.endswith(":status") for k in saved)
 
     def resumed(history: bool):
@@ -722,12 +725,8 @@ def test_a_solver_gone_back_to_a_saved_state_goes_on_as_if_it_had_never_left():
 
     m, press, half, push, opt = _friction_push(0.5)
     over = _friction_push(1.3)[2]
-    ref = NewtonSolver(m, opt)
-    for st in (press, half, push):
-        assert ref.run_step(st).converged
-    s = NewtonSolver(m, opt)
-    for st in (press, half):
-        assert s.run_step(st).converged
+    ref = _solved(NewtonSolver(m, opt), press, half, push)
+    s = _solved(NewtonSolver(m, opt), press, half)
     saved, f_half, f_int_half = s.saved_state(), s.f_prev.copy(), s.f_int.copy()
     assert s.run_step(over).converged
     base = m.node_sets["BASE"]
