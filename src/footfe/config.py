@@ -92,6 +92,11 @@ class MaterialsConfig(_Strict):
 class PadConfig(_Strict):
     enabled: bool = True
     thickness: float = Field(6.8, gt=0, description="foam pad thickness, mm (thesis: 6.8 mm Plastazote)")
+    behind_mth: float = Field(65.0, ge=0, description=(
+        "the pad reaches this far behind the rearmost metatarsal head, mm (plus an 8 mm margin): under "
+        "the push-off load the midfoot sinks onto the pad, and at 35 mm its skin bore on the pad's back "
+        "edge (coarse baseline, one mesh: 1.8 N on the edge's last 3 mm at the target, 0.03 N at 65 mm; "
+        "MTH5's peak 311.1 kPa against 296.4 kPa, MTH1-4 1 % higher, TMF 4598 N against 4562 N)"))
 
 
 class FrictionConfig(_Strict):

@@ -168,7 +168,8 @@ def prepare_meshes(cfg: Config, out: Path, log: Callable[[str], None]):
     log(f"pose: heel raised by {pose['rotation_deg']:.2f} deg about the MTP axis: metatarsal 2 "
         f"{pose['mt2_before_deg']:.1f} -> {pose['mt2_after_deg']:.1f} deg; toes turned {pose['toe_rotation_deg']:.2f} deg "
         f"about their heads: MTP 2 extended {pose['mtp2_extension_before_deg']:.1f} -> {pose['mtp2_extension_deg']:.1f} deg")
-    pad = forefoot_pad(foot, find_landmarks(foot), cfg.pad.thickness, PAD_SIZE[cfg.resolution]) if cfg.pad.enabled else None
+    pad = (forefoot_pad(foot, find_landmarks(foot), cfg.pad.thickness, PAD_SIZE[cfg.resolution], behind=cfg.pad.behind_mth)
+           if cfg.pad.enabled else None)
     mdir.mkdir(parents=True, exist_ok=True)
     foot.info.update({"pose": pose, "source": notes})
     foot.save_npz(mdir / "foot.npz")

@@ -350,16 +350,18 @@ def foundation_modulus(E: float, nu: float | None) -> float:
     return float(E) * (1 - nu) / ((1 + nu) * (1 - 2 * nu))
 
 
-def forefoot_pad(foot, lm: Landmarks, thickness: float, size: float, margin: float = 8.0, gap: float = 0.05):
-    """The foam pad under the forefoot (from 35 mm behind the metatarsal heads to beyond the toes),
-    its top ``gap`` mm below the lowest plantar point so nothing starts in penetration."""
+def forefoot_pad(foot, lm: Landmarks, thickness: float, size: float, margin: float = 8.0, gap: float = 0.05,
+                 behind: float = 65.0):
+    """The foam pad under the forefoot (from ``behind`` mm behind the metatarsal heads, plus
+    ``margin``, to beyond the toes), its top ``gap`` mm below the lowest plantar point so nothing
+    starts in penetration."""
     tri = foot.surfaces.get("plantar_skin")
     if tri is None or len(tri) == 0:
         raise ModelError("the foot mesh has no 'plantar_skin' surface")
     p = foot.nodes[np.unique(tri)]
     loc = lm.frame.local(p)
     mth_x = min(lm.frame.local(lm[f"MTH{k}"])[0] for k in range(1, 6))
-    fore = p[loc[:, 0] > mth_x - 35.0]
+    fore = p[loc[:, 0] > mth_x - behind]
     if abs(lm.frame.anterior[2]) > 1e-6 or abs(lm.frame.lateral[2]) > 1e-6:
         raise ModelError("the foot frame must be horizontal to lay the pad")
     lo, hi = fore.min(axis=0), fore.max(axis=0)
