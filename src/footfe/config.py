@@ -200,7 +200,10 @@ class SolverConfig(_Strict):
         "inverting tissue at any increment size: the toe-flexors-off case stalled at 1.07 kN of TMF on one "
         "mesh (session 18); limited to 2 mm it converged there with no cutback"))
     easy_iterations: int = Field(12, ge=1, description="increments converging in at most this many iterations (growth_after in a row) grow x1.5")
-    growth_after: int = Field(2, ge=1, description="easy increments in a row before the next one grows x1.5 (ABAQUS: 2)")
+    growth_after: int = Field(1, ge=1, description=(
+        "easy increments in a row before the next one grows x1.5 (ABAQUS: 2). 1 (session 25): coarse baseline, "
+        "one mesh, 63 Newton iterations instead of 67, TMF within 0.5 %, MTH5's peak 294.1 against 296.4 kPa; "
+        "standard (with its increments capped at 550 N): 85 iterations to 1877 N of TMF where 2 took about 94"))
     initial_increment: float | None = Field(None, gt=0, le=1, description=(
         "first increment of each TMF trial, fraction of the step to its guess; null: 0.2 at coarse (238 N of TMF: "
         "on two meshes, both cases, 454 Newton iterations in all instead of 534 with 0.05; 0.4 failed its "
@@ -209,7 +212,7 @@ class SolverConfig(_Strict):
         "largest increment of a TMF trial, N of TMF; null: footfe.run.MAX_INCREMENT's for the resolution "
         "(coarse 550 N: there the +804 N increments from 2.5 kN failed in 2 of 3 fresh runs, 16 or 12 "
         "iterations and a cutback to 201 N each, while the +536 N ones before them converged in 7-10; "
-        "standard: none)"))
+        "standard 550 N too: growing after every easy increment from 59.6 N, uncapped its eighth increment, from 1.9 kN, would be 1.02 kN)"))
     stabilize: float | None = Field(1e-5, gt=0, lt=1, description=(
         "the first increment is held by a spring of this x each node's own stiffness to its start, then "
         "solved again without it (ABAQUS's STABILIZE): the unloaded skeleton is a mechanism until its "

@@ -50,7 +50,7 @@ PAD_SIZE = {"coarse": 4.0, "standard": 2.0}  # in-plane pad element size, mm
 #: coarse one converges at 0.2 in 24-29 (and saves 15 % of a case's iterations against 0.05)
 INITIAL_INCREMENT = {"coarse": 0.2, "standard": 0.05}
 #: largest increment of a TMF trial (N of TMF) when the config leaves it null; see SolverConfig.max_increment
-MAX_INCREMENT = {"coarse": 550.0, "standard": None}
+MAX_INCREMENT = {"coarse": 550.0, "standard": 550.0}
 
 
 def joint_contacts(solver) -> list:
