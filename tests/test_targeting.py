@@ -5,6 +5,7 @@ lower half of one side face): the 'muscles' press its top obliquely, so the vert
 reaction is a nonlinear, smaller-than-one fraction of their total force, as in the foot.
 """
 
+import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -98,7 +99,9 @@ def test_a_failed_trial_reports_the_load_its_kept_state_carries():
     assert np.isclose(r.tmf, reached, rtol=1e-9), (r.tmf, reached)
     assert np.isclose(r.grf[2], toy.grf(solver.reactions())[2])
     assert r.grf[2] < g1
-    assert f"TMF {reached:.1f} N" in r.message
+    # the message's one decimal, not its string: 3.25 N prints as 3.2 or 3.3 with the last bit
+    said = re.search(r"last converged increment, TMF ([\d.]+) N", r.message)
+    assert said and abs(float(said.group(1)) - reached) <= 0.05 + 1e-9, r.message
 
 
 def test_a_later_trial_starts_with_the_increment_the_last_one_ended_on():
