@@ -34,8 +34,28 @@ def foot_model(posed):
     from footfe.model.build import build_foot_model, forefoot_pad
 
     _, foot, _, _ = posed
-    pad = forefoot_pad(foot, find_landmarks(foot), 6.8, 4.0)
+    pad = forefoot_pad(foot, find_landmarks(foot), 6.8, 4.0, behind=Config().pad.behind_mth)
     return build_foot_model(foot, pad, Config()), pad
+
+
+def test_the_pad_reaches_behind_mth_mm_behind_the_metatarsal_heads(posed):
+    """pad.behind_mth: the pad lies under every plantar skin point from that far behind the
+    rearmost metatarsal head forward, with the 8 mm margin round them; 30 mm more takes its back
+    edge more than 20 mm further back on the phantom."""
+    from footfe.model.build import forefoot_pad
+
+    _, foot, _, _ = posed
+    lm = find_landmarks(foot)
+    mth_x = min(lm.frame.local(lm[f"MTH{k}"])[0] for k in range(1, 6))
+    skin = foot.nodes[np.unique(foot.surfaces["plantar_skin"])]
+    back = {}
+    for behind in (35.0, 65.0):
+        pad = forefoot_pad(foot, lm, 6.8, 4.0, behind=behind)
+        lo, hi = pad.nodes[:, :2].min(axis=0), pad.nodes[:, :2].max(axis=0)
+        band = skin[lm.frame.local(skin)[:, 0] > mth_x - behind, :2]
+        assert (band >= lo + 8.0 - 1e-6).all() and (band <= hi - 8.0 + 1e-6).all(), behind
+        back[behind] = lo[0]
+    assert back[65.0] < back[35.0] - 20.0, back
 
 
 def test_landmarks_found_on_bones_match_the_phantom(posed):

@@ -96,7 +96,7 @@ class PadConfig(_Strict):
         "the pad reaches this far behind the rearmost metatarsal head, mm (plus an 8 mm margin): under "
         "the push-off load the midfoot sinks onto the pad, and at 35 mm its skin bore on the pad's back "
         "edge (coarse baseline, one mesh: 1.8 N on the edge's last 3 mm at the target, 0.03 N at 65 mm; "
-        "MTH5's peak 311.1 kPa against 296.4 kPa, MTH1-4 1 % higher, TMF 4598 N against 4562 N)"))
+        "MTH5's peak 311.1 kPa against 296.4 kPa, MTH1-4 0.9-1.6 % higher, TMF 4598 N against 4562 N)"))
 
 
 class FrictionConfig(_Strict):
@@ -203,7 +203,8 @@ class SolverConfig(_Strict):
     growth_after: int = Field(1, ge=1, description=(
         "easy increments in a row before the next one grows x1.5 (ABAQUS: 2). 1 (session 25): coarse baseline, "
         "one mesh, 63 Newton iterations instead of 67, TMF within 0.5 %, MTH5's peak 294.1 against 296.4 kPa; "
-        "standard (with its increments capped at 550 N): 85 iterations to 1877 N of TMF where 2 took about 94"))
+        "standard (with its increments capped at 550 N): 85 iterations to 1877 N of TMF where 2 took about 94, "
+        "and with the longer pad too 153 to the target against 166 on the same mesh"))
     initial_increment: float | None = Field(None, gt=0, le=1, description=(
         "first increment of each TMF trial, fraction of the step to its guess; null: 0.2 at coarse (238 N of TMF: "
         "on two meshes, both cases, 454 Newton iterations in all instead of 534 with 0.05; 0.4 failed its "

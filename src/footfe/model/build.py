@@ -350,8 +350,8 @@ def foundation_modulus(E: float, nu: float | None) -> float:
     return float(E) * (1 - nu) / ((1 + nu) * (1 - 2 * nu))
 
 
-def forefoot_pad(foot, lm: Landmarks, thickness: float, size: float, margin: float = 8.0, gap: float = 0.05,
-                 behind: float = 65.0):
+def forefoot_pad(foot, lm: Landmarks, thickness: float, size: float, behind: float, margin: float = 8.0,
+                 gap: float = 0.05):
     """The foam pad under the forefoot (from ``behind`` mm behind the metatarsal heads, plus
     ``margin``, to beyond the toes), its top ``gap`` mm below the lowest plantar point so nothing
     starts in penetration."""
