@@ -380,6 +380,40 @@ def test_a_monitors_stop_as_is_ends_the_step_unsettled_and_a_restored_state_keep
     assert spring.renewals == [True, False, True]
 
 
+def test_a_status_change_cannot_refuse_an_increments_last_iteration_but_an_update_can():
+    """A converged iterate refused by contact points changing status (StatusChange: the residual
+    is exact) is accepted at the increment's last iteration instead of failing it; a refusal
+    that changed the problem (an augmented-Lagrangian update) still fails it there."""
+    from footfe.contact.nts import StatusChange
+
+    class Refusing:
+        def __init__(self, reason):
+            self.reason, self.asked = reason, 0
+
+        def evaluate(self, u, tangent=True):
+            return np.zeros(len(u)), None, True
+
+        def check_iteration(self):
+            self.asked += 1
+            return self.reason
+
+        def status_changes(self):  # flipping points: those iterations' residuals are not a trend
+            return 1
+
+    model = cases.uniaxial_model(plantar_tissue(), [0.8], cells=2)
+    st = model.steps[0]
+    model = Model(model.nodes, model.solid_blocks, steps=[Step("one", st.boundary, incrementation=Incrementation(1.0, 1, 1.0, 1.0))])
+    opts = SolverOptions(status_refusals=100, max_iterations=8)
+    status = Refusing(StatusChange("contact pair 'A': 3 contact point(s) opened or closed in the last iteration"))
+    sol = solve(model, opts, contributions=[status])
+    assert sol.converged, sol.message
+    assert sol.history[-1].iterations == 8 and status.asked >= 1
+    assert "although contact pair 'A'" in sol.history[-1].reason
+    update = Refusing("contact pair 'A': augmented-Lagrangian update 1")
+    sol = solve(model, opts, contributions=[status, update])  # the update is the reason reported
+    assert not sol.converged and sol.history[-1].iterations == 8
+
+
 def test_growth_after_sets_how_many_easy_increments_in_a_row_grow_the_next():
     """A linear cube converges at once: every increment is easy, so with growth_after = 1 each one
     is 1.5 x the last (0.1, 0.15, 0.225, ...), with ABAQUS's 2 every second one."""

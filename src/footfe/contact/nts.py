@@ -324,6 +324,13 @@ def triangle_rule(points: int = 7, subdivisions: int = 1) -> tuple[np.ndarray, n
     return np.vstack(out_b), np.concatenate(out_w)
 
 
+class StatusChange(str):
+    """A refusal of a converged iterate that only reports contact points opening or closing: the
+    problem is unchanged and the residual exact (the solver grants it a few more iterations at most)."""
+
+    status_only = True
+
+
 class NodeToSurface:
     """The contribution of one ContactPair (see the module docstring). Built by
     footfe.contact.contributions_for; ``messages`` lists what was found/adjusted at set-up.
@@ -821,7 +828,7 @@ class NodeToSurface:
         # residual being exact either way (measured on bench_contact: 3 of 42 iterations)
         changed = self.status_changes(closure_only=True)
         if changed:
-            return f"contact pair {self.pair.name!r}: {changed} contact point(s) opened or closed in the last iteration"
+            return StatusChange(f"contact pair {self.pair.name!r}: {changed} contact point(s) opened or closed in the last iteration")
         return None
 
     def _excess(self, last) -> float:
@@ -952,7 +959,7 @@ class TwoPass:
     def check_iteration(self):
         # every pass, so that both update their multipliers in the same iterate
         refusals = [r for r in (c.check_iteration() for c in self.passes) if r is not None]
-        return refusals[0] if refusals else None
+        return next((r for r in refusals if not getattr(r, "status_only", False)), refusals[0] if refusals else None)
 
     # the augmentation's switches, set on both passes together
     augment = _on_both_passes("augment")

@@ -209,7 +209,9 @@ class _System:
     with f (n_dof,) and K a sparse (n_dof, n_dof) matrix or None, and optionally
     ``begin_increment(u, renew)`` (renew False: an increment at the last converged one's load and
     state, which keeps its contact facets), ``accept_increment(u)``, ``check_iteration() -> str | None`` (a reason
-    to refuse convergence, e.g. chattering contact status), ``status_changes() -> int`` (points whose
+    to refuse convergence: an augmented-Lagrangian update, or contact points opening or closing,
+    a str whose ``status_only`` is True, footfe.contact.nts.StatusChange, which the solver lets
+    pass at an increment's last iteration), ``status_changes() -> int`` (points whose
     status changed in the last iteration), ``end_iteration()`` (called after every iteration that
     did not converge) and ``coupled_bodies(model)``.
     """
@@ -254,6 +256,14 @@ class _System:
                 r = fn(*args)
                 out = out or r
         return out
+
+    def refusal(self):
+        """Every contribution's ``check_iteration``; the reason returned is one that changed the
+        problem (an augmented-Lagrangian update) before one that only reports contact points
+        changing status (``status_only``), which leaves the residual exact."""
+        found = [r for r in (c.check_iteration() for c in self.contributions if hasattr(c, "check_iteration"))
+                 if r is not None]
+        return next((r for r in found if not getattr(r, "status_only", False)), found[0] if found else None)
 
 
 class _Partition:
@@ -832,13 +842,17 @@ def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt,
         c_next = c_max * r_max / rec.residuals[-2] if it > 1 and 0 < r_max < rec.residuals[-2] else np.inf
         small_c = min(c_max, c_next) <= opt.displacement_tol * max(du_max, 1e-300)
         if (res_ok and (small_c or settled)) or r_max <= 1e-13 * max(q, 1e-300) or (q == 0 and r_max == 0):
-            refusal = system.hook("check_iteration")
+            refusal = system.refusal()
             # the residual is exact whatever the contact status (penalty laws are continuous), so a
             # status flip only earns more iterations a few times: points cycling on the stick/slip
             # or open/closed boundary would otherwise refuse a converged state forever (measured:
-            # a period-4 cycle at |R| = 0.008-0.16 N, far inside the tolerance)
+            # a period-4 cycle at |R| = 0.008-0.16 N, far inside the tolerance); and none past the
+            # increment's last iteration, where a refusal would only cut it back (the fresh
+            # standard foot, session 25: inside the force criterion from iteration 14, refused at
+            # 14, 15 and 16, then 10 more iterations at a quarter of the increment)
             refusals = refusals + 1 if refusal is not None else refusals
-            if refusal is None or refusals > opt.status_refusals:
+            last_chance = it == opt.max_iterations and getattr(refusal, "status_only", False)
+            if refusal is None or refusals > opt.status_refusals or last_chance:
                 rec.reason = by_norm
                 if refusal is not None:
                     rec.reason = "; ".join(r for r in (by_norm, f"accepted within tolerance although {refusal[0].lower()}{refusal[1:]}") if r)
