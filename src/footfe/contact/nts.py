@@ -41,6 +41,7 @@ from footfe.contact.normal import Hard
 from footfe.contact.pairs import ContactPair, RigidPlane
 from footfe.contact.search import Projection, closest_point_on_triangles, facet_normals, project_points
 from footfe.errors import ModelError
+from footfe.solver.newton import first_refusal
 from footfe.solver.linalg import coo_sum
 from footfe.model.checks import GROUND, bodies, free_modes, rigid_body_modes
 from footfe.model.model import Model
@@ -958,8 +959,7 @@ class TwoPass:
 
     def check_iteration(self):
         # every pass, so that both update their multipliers in the same iterate
-        refusals = [r for r in (c.check_iteration() for c in self.passes) if r is not None]
-        return next((r for r in refusals if not getattr(r, "status_only", False)), refusals[0] if refusals else None)
+        return first_refusal([c.check_iteration() for c in self.passes])
 
     # the augmentation's switches, set on both passes together
     augment = _on_both_passes("augment")

@@ -258,12 +258,16 @@ class _System:
         return out
 
     def refusal(self):
-        """Every contribution's ``check_iteration``; the reason returned is one that changed the
-        problem (an augmented-Lagrangian update) before one that only reports contact points
-        changing status (``status_only``), which leaves the residual exact."""
-        found = [r for r in (c.check_iteration() for c in self.contributions if hasattr(c, "check_iteration"))
-                 if r is not None]
-        return next((r for r in found if not getattr(r, "status_only", False)), found[0] if found else None)
+        """Every contribution's ``check_iteration``, reduced by :func:`first_refusal`."""
+        return first_refusal([c.check_iteration() for c in self.contributions if hasattr(c, "check_iteration")])
+
+
+def first_refusal(found: list):
+    """Of ``check_iteration`` reasons (None: no refusal), one that changed the problem (an
+    augmented-Lagrangian update) before one that only reports contact points changing status
+    (``status_only``), which leaves the residual exact; None if there is none."""
+    found = [r for r in found if r is not None]
+    return next((r for r in found if not getattr(r, "status_only", False)), found[0] if found else None)
 
 
 class _Partition:
