@@ -168,13 +168,13 @@ def test_pardiso_cholesky_lu_and_their_failures():
     indefinite = (spd - 6.0 * sp.eye(n)).tocsc()
     unsym = (spd + sp.random(n, n, density=0.001, random_state=3)).tocsc()
     b = rng.normal(size=n)
-    ls = linalg.LinearSolver("pardiso")
+    ls = linalg.LinearSolver("pardiso", precision="double")
     for K, sym, used in ((spd, True, "pardiso"), (spd * 2.0, True, "pardiso"), (indefinite, True, "pardiso-lu"),
                          (unsym, False, "pardiso-lu")):
         x = ls.solve(K, b, symmetric=sym)
         assert ls.last_backend == used
         assert np.allclose(x, sp.linalg.spsolve(K, b), rtol=1e-8, atol=1e-10)
-    assert ls._pardiso[2].key is not None and len(ls._pardiso) == 2  # one analysis per matrix type
+    assert ls._pardiso[2, False].key is not None and len(ls._pardiso) == 2  # one analysis per matrix type
     singular = spd.copy()  # DOF 7 without stiffness, its entries kept as stored zeros
     cols = np.repeat(np.arange(n), np.diff(singular.indptr))
     singular.data[(singular.indices == 7) | (cols == 7)] = 0.0
@@ -617,11 +617,55 @@ def test_linear_solver_resolve_reuses_the_last_factorisation_of_every_backend():
     K = (A @ A.T + 4.0 * sp.eye(n)).tocsc()
     b1, b2 = rng.normal(size=n), rng.normal(size=n)
     for backend in linalg.available_backends():
-        ls = linalg.LinearSolver(backend)
+        ls = linalg.LinearSolver(backend, precision="double")
         with pytest.raises(LinearSolverError, match="before any solve"):
             ls.resolve(b1)
         ls.solve(K, b1)
         assert np.allclose(ls.resolve(b2), sp.linalg.spsolve(K, b2), rtol=1e-9, atol=1e-12), backend
+
+
+def test_mixed_precision_cholesky_is_refined_to_its_tolerance_or_falls_back_to_double():
+    """PARDISO's single-precision Cholesky with refinement in double: the solution (and a reused
+    factorisation's) within REFINE_TOL of the right-hand side, as spsolve's to that accuracy; a
+    matrix single precision cannot hold (2x2 blocks with eigenvalues 2 and 1e-9: in float32 each
+    block is singular) is solved exactly in double, and the next factorisations stay double."""
+    import scipy.sparse as sp
+
+    from footfe.solver import linalg
+
+    if "pardiso" not in linalg.available_backends():
+        pytest.skip("pypardiso / MKL not installed")
+    rng = np.random.default_rng(4)
+    n = 2000
+    A = sp.random(n, n, density=0.003, random_state=2)
+    # a stiff part (bone, 7300) beside a soft one (tissue, 0.1) in one SPD matrix
+    scale = sp.diags(np.where(np.arange(n) < n // 2, np.sqrt(7300.0), np.sqrt(0.1)))
+    K = (scale @ (A @ A.T + 5.0 * sp.eye(n)) @ scale).tocsc()
+    b1, b2 = rng.normal(size=n), rng.normal(size=n)
+    ls = linalg.LinearSolver("pardiso")
+    assert ls.precision == "mixed"
+    exact = sp.linalg.spsolve(K, b1)
+    x = ls.solve(K, b1)
+    assert ls.last_backend == "pardiso-mixed" and ls.mixed_failures == 0
+    assert np.linalg.norm(K @ x - b1) <= linalg.REFINE_TOL * np.linalg.norm(b1)
+    assert np.linalg.norm(x - exact) <= 1e-4 * np.linalg.norm(exact)
+    assert np.linalg.norm(K @ ls.resolve(b2) - b2) <= linalg.REFINE_TOL * np.linalg.norm(b2)
+    # without refinement the single-precision solution is well outside that tolerance
+    single = ls._pardiso[2, True]
+    assert np.linalg.norm(K @ single.resolve(b1) - b1) > 10 * linalg.REFINE_TOL * np.linalg.norm(b1)
+
+    eps = 1e-9
+    block = np.array([[1.0, 1.0 - eps], [1.0 - eps, 1.0]])
+    bad = sp.block_diag([block] * (n // 2), format="csc")
+    x = ls.solve(bad, b1)
+    assert ls.last_backend == "pardiso" and ls.mixed_failures == 1
+    assert np.allclose(x, sp.linalg.spsolve(bad, b1), rtol=1e-6, atol=0)
+    for _ in range(linalg.DOUBLE_AFTER_FAILURE):
+        ls.solve(K, b1)
+        assert ls.last_backend == "pardiso"
+    ls.solve(K, b1)
+    assert ls.last_backend == "pardiso-mixed"
+    assert len(ls._pardiso) == 1  # one Cholesky factor kept at a time
 
 
 @pytest.mark.parametrize("problem", ["ogden", "friction"])

@@ -296,8 +296,11 @@ def case_summary(fm, solver, result, case, cfg: Config, wall: float) -> dict:
                               "increments": sum(s.increments for s in steps), "iterations": sum(s.iterations for s in steps),
                               "cutbacks": sum(s.cutbacks for s in steps), "solve_wall_time_s": round(sum(s.wall_time for s in steps), 2),
                               "case_wall_time_s": round(wall, 2), "linear_solver": cfg.solver.backend,
-                              # what 'auto' chose at the last solve (pardiso, pardiso-lu, cholmod, cholmod+gmres, superlu)
-                              "linear_solver_used": getattr(getattr(solver, "lin", None), "last_backend", "")},
+                              # what 'auto' chose at the last solve (pardiso-mixed, pardiso, pardiso-lu, cholmod, cholmod+gmres, superlu)
+                              "linear_solver_used": getattr(getattr(solver, "lin", None), "last_backend", ""),
+                              "linear_solver_precision": cfg.solver.precision,
+                              # single-precision factorisations that fell back to double (footfe.solver.linalg)
+                              "mixed_precision_fallbacks": getattr(getattr(solver, "lin", None), "mixed_failures", 0)},
     }
 
 
@@ -320,7 +323,7 @@ def solver_options(cfg: Config):
                          force_norm_tol=c.force_norm_tol, force_norm_after=c.force_norm_after, max_iterations=c.max_iterations,
                          divergence_checks=c.divergence_checks, easy_iterations=c.easy_iterations, growth_after=c.growth_after,
                          max_correction=c.max_correction,
-                         backend=c.backend, technique=c.technique, reform_kernel=c.reform_kernel,
+                         backend=c.backend, precision=c.precision, technique=c.technique, reform_kernel=c.reform_kernel,
                          n_threads=c.threads, stabilize=c.stabilize,
                          stall_increments=c.stall_increments,
                          line_search=(c.technique == "quasi-newton") if c.line_search is None else c.line_search)

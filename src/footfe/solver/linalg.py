@@ -6,7 +6,9 @@
   positive-definite tangents and, when a tangent is indefinite or unsymmetric (consistent
   friction), LU with pivoting, each with its symbolic analysis computed once per sparsity pattern
   and reused every Newton iteration. On the 26k-DOF contact tangent of benchmarks/bench_contact.py
-  its Cholesky is about 2x CHOLMOD's and its LU costs about 1.5x its Cholesky.
+  its Cholesky is about 2x CHOLMOD's and its LU costs about 1.5x its Cholesky. The Cholesky is
+  by default factorised in single precision and its solutions refined in double
+  (``precision="mixed"``, see :class:`LinearSolver`).
 - CHOLMOD (SuiteSparse, via scikit-sparse) for symmetric positive-definite tangents, and GMRES
   preconditioned with it for unsymmetric ones;
 - SciPy's SuperLU otherwise.
@@ -17,8 +19,11 @@ Example
 -------
 >>> import scipy.sparse as sp, numpy as np
 >>> K = sp.diags([2.0, 3.0]).tocsc()
->>> LinearSolver().solve(K, np.array([2.0, 3.0]))
+>>> LinearSolver(precision="double").solve(K, np.array([2.0, 3.0]))
 array([1., 1.])
+>>> x = LinearSolver().solve(K, np.array([2.0, 3.0]))   # mixed: to 1e-6 of the right-hand side
+>>> bool(np.abs(K @ x - [2.0, 3.0]).max() < 1e-6)
+True
 """
 
 from __future__ import annotations
@@ -74,6 +79,15 @@ def coo_sum(mats: list) -> sp.coo_matrix:
 
 
 BACKENDS = ("auto", "pardiso", "cholmod", "superlu")
+PRECISIONS = ("mixed", "double")
+#: a mixed-precision solution is refined until ||b - K x|| <= REFINE_TOL ||b|| (one step from the
+#: single-precision solve's 4e-4 on the standard tangent): Newton's direction that exact is an
+#: inexact-Newton step whose forcing term is far below every convergence test (the increments end
+#: at ||R|| of 1e-3 to 1e-5 of the loads'), so the iterates converge as with an exact solve (Dembo,
+#: Eisenstat & Steihaug 1982); it is also _check_solution's bound
+REFINE_TOL = 1e-6
+#: factorisations made in double precision after a single-precision one failed, before it is tried again
+DOUBLE_AFTER_FAILURE = 8
 _INSTALLED = {"pardiso": _PyPardisoSolver is not None, "cholmod": _cholmod is not None, "superlu": True}
 
 
@@ -88,10 +102,14 @@ def _pattern_key(K: sp.spmatrix) -> tuple:
 class _Pardiso:
     """One PARDISO matrix type (2: real symmetric positive definite, 11: real unsymmetric) with
     its analysis kept for the sparsity pattern it was made for. PARDISO reads CSR with sorted
-    column indices, for type 2 the upper triangle only (diagonal included)."""
+    column indices, for type 2 the upper triangle only (diagonal included). ``single``: the
+    factorisation in single precision (MKL's iparm(28) = 1, fixed at the analysis; the matrix and
+    the vectors cross as float32): :meth:`LinearSolver.solve` refines its solutions in double."""
 
-    def __init__(self, mtype: int) -> None:
+    def __init__(self, mtype: int, single: bool = False) -> None:
         self.mtype = mtype
+        self.single = single
+        self.dtype = np.float32 if single else np.float64
         self.solver = _PyPardisoSolver(mtype=mtype)
         if mtype == 2:
             # MKL's defaults (iparm(1) = 0) add two iterative-refinement steps to every solve, each a
@@ -115,6 +133,8 @@ class _Pardiso:
             it = self.solver.iparm
             it[:] = 0
             it[0], it[1], it[7], it[9], it[10], it[12], it[17], it[18] = 1, 3, 0, 13, 0, 0, -1, -1
+        if single:
+            self.solver.iparm[27] = 1
         self.key: tuple | None = None
         self.factored: sp.csr_matrix | None = None  # the matrix of the last factorisation
         self._upper: tuple | None = None  # (pattern key of K, kept entries, indices, indptr)
@@ -142,20 +162,22 @@ class _Pardiso:
                 "(a node in no element, or held by nothing but boundary conditions on other DOFs)"
             )
         key = _pattern_key(A)
+        if self.single:  # pypardiso passes the arrays' memory on: float32 values for MKL's single precision
+            A = sp.csr_matrix((A.data.astype(np.float32), A.indices, A.indptr), shape=A.shape)
         if key != self.key:
             self.release()
             self.solver.set_phase(11)  # ordering and symbolic factorisation
-            self.solver._call_pardiso(A, b)
+            self.solver._call_pardiso(A, b.astype(self.dtype))
             self.key = key
         self.solver.set_phase(22)
-        self.solver._call_pardiso(A, b)
+        self.solver._call_pardiso(A, b.astype(self.dtype))
         self.factored = A
         return self.resolve(b)
 
     def resolve(self, b: np.ndarray) -> np.ndarray:
         """Solve with the last factorisation (phase 33 only)."""
         self.solver.set_phase(33)
-        return self.solver._call_pardiso(self.factored, b)
+        return self.solver._call_pardiso(self.factored, np.asarray(b, self.dtype)).astype(np.float64)
 
     def release(self) -> None:
         if self.key is not None:
@@ -174,13 +196,23 @@ class _Pardiso:
 class LinearSolver:
     """Solves K x = b for sparse K (n, n). ``backend``: 'auto', 'pardiso', 'cholmod' or 'superlu'.
 
+    ``precision`` (PARDISO's Cholesky only): 'mixed' factorises a symmetric tangent in single
+    precision and refines the solution in double (x += K_single^-1 (b - K x), the residual in
+    double) to ``REFINE_TOL``; where that fails (a zero pivot, or refinement that stalls: a tangent
+    too ill-conditioned for single precision) the same system is factorised in double, and the
+    next ``DOUBLE_AFTER_FAILURE`` factorisations stay double. 'double': double precision only.
+    Measured on a standard push-off tangent (259,326 equations, 132 M entries in L): the
+    factorisation 3.6 s against 7.7 s, the single-precision solution's relative residual 4.4e-4.
+
     ``last_backend`` says which factorisation the last solve used; :meth:`resolve` solves another
     right-hand side with it (a quasi-Newton iteration's back-substitution).
     """
 
-    def __init__(self, backend: str = "auto") -> None:
+    def __init__(self, backend: str = "auto", precision: str = "mixed") -> None:
         if backend not in BACKENDS:
             raise LinearSolverError(f"unknown linear solver backend {backend!r}; choose one of {BACKENDS}")
+        if precision not in PRECISIONS:
+            raise LinearSolverError(f"unknown linear solver precision {precision!r}; choose one of {PRECISIONS}")
         if backend == "pardiso" and _PyPardisoSolver is None:
             raise LinearSolverError(
                 "backend 'pardiso' needs pypardiso and Intel MKL (x86-64): pip install 'pypardiso>=0.4.6,<0.5' "
@@ -192,9 +224,12 @@ class LinearSolver:
                 "&& pip install 'scikit-sparse>=0.4.16,<0.5' (or use backend='superlu')"
             )
         self.backend = backend
+        self.precision = precision
+        self._double_left = 0  # factorisations left in double precision after a mixed one failed
+        self.mixed_failures = 0  # single-precision factorisations that fell back to double
         self._symbolic = None
         self._pattern_key: tuple | None = None
-        self._pardiso: dict[int, _Pardiso] = {}
+        self._pardiso: dict[tuple[int, bool], _Pardiso] = {}
         self.last_backend = ""
         self._resolve = None  # b -> x with the last factorisation
 
@@ -233,19 +268,57 @@ class LinearSolver:
                     ) from None
         return self._lu(K, b)
 
-    def _pardiso_solve(self, K: sp.csc_matrix, b: np.ndarray, symmetric: bool) -> np.ndarray:
-        """Cholesky for a symmetric tangent; LU with pivoting when it is unsymmetric or turns out
-        not to be positive definite (PARDISO's error -4 at a zero or negative pivot)."""
+    def _handle(self, mtype: int, single: bool = False) -> _Pardiso:
+        key = (mtype, single)
+        if key not in self._pardiso:
+            other = self._pardiso.pop((mtype, not single), None)
+            if other is not None:  # one Cholesky factor in memory at a time (standard: 1.3 GB in double)
+                other.release()
+            self._pardiso[key] = _Pardiso(mtype, single)
+        return self._pardiso[key]
+
+    def _mixed_solve(self, K: sp.csc_matrix, Kr: sp.csr_matrix, b: np.ndarray) -> np.ndarray | None:
+        """Single-precision Cholesky refined in double; None where it fails (then double)."""
+        solver = self._handle(2, single=True)
+        try:
+            x = refine(K, b, solver(Kr, b), solver.resolve)
+        except _PyPardisoError as exc:
+            if exc.value != -4:
+                raise _pardiso_failure(exc) from None
+            x = None
+        if x is None:
+            self._double_left = DOUBLE_AFTER_FAILURE
+            self.mixed_failures += 1
+            return None
+        self.last_backend = "pardiso-mixed"
+
+        def resolve(r: np.ndarray) -> np.ndarray:
+            y = refine(K, r, solver.resolve(r), solver.resolve)
+            return y if y is not None else self._pardiso_solve(K, r, True, mixed=False)
+
+        self._resolve = resolve
+        return x
+
+    def _pardiso_solve(self, K: sp.csc_matrix, b: np.ndarray, symmetric: bool, mixed: bool = True) -> np.ndarray:
+        """Cholesky for a symmetric tangent (mixed precision first, see the class); LU with pivoting
+        when it is unsymmetric or turns out not to be positive definite (PARDISO's error -4 at a zero
+        or negative pivot)."""
         Kr = K.T.tocsr() if symmetric else K.tocsr()  # a symmetric K's CSC arrays read as CSR are K
+        if symmetric and mixed and self.precision == "mixed":
+            if self._double_left == 0:
+                x = self._mixed_solve(K, Kr, b)
+                if x is not None:
+                    return x
+            else:
+                self._double_left -= 1
         for mtype in ((2, 11) if symmetric else (11,)):
-            solver = self._pardiso.get(mtype) or self._pardiso.setdefault(mtype, _Pardiso(mtype))
+            solver = self._handle(mtype)
             try:
                 x = solver(Kr, b)
             except _PyPardisoError as exc:
                 if mtype == 2 and exc.value == -4:
                     continue
-                raise LinearSolverError(f"PARDISO failed with error {exc.value} (MKL's PARDISO error codes: -2 out of "
-                                        "memory, -4 zero pivot)") from None
+                raise _pardiso_failure(exc) from None
             self.last_backend = "pardiso" if mtype == 2 else "pardiso-lu"
             _check_solution(K, x, b, "PARDISO")
             self._resolve = solver.resolve
@@ -300,6 +373,38 @@ class LinearSolver:
         self.last_backend = "superlu"
         self._resolve = lu.solve
         return x
+
+
+def _pardiso_failure(exc) -> LinearSolverError:
+    return LinearSolverError(f"PARDISO failed with error {exc.value} (MKL's PARDISO error codes: -2 out of memory, "
+                             "-4 zero pivot)")
+
+
+def refine(K: sp.spmatrix, b: np.ndarray, x: np.ndarray, solve, tol: float = REFINE_TOL, steps: int = 6) -> np.ndarray | None:
+    """Iterative refinement of ``x`` ~ K^-1 b with an approximate inverse ``solve`` (a
+    single-precision factorisation): x += solve(b - K x), the residual in double, until
+    ||b - K x|| <= tol ||b||. None if the residual is not finite or falls less than 2x in a step
+    (the approximation is too poor for this K) or ``steps`` do not reach tol.
+
+    >>> import numpy as np, scipy.sparse as sp
+    >>> K = sp.csc_matrix(np.array([[4.0, 1.0], [1.0, 3.0]]))
+    >>> approx = lambda r: r / np.array([4.0, 3.0])      # Jacobi as the rough inverse
+    >>> x = refine(K, np.array([1.0, 2.0]), approx(np.array([1.0, 2.0])), approx, tol=1e-12, steps=40)
+    >>> np.allclose(K @ x, [1.0, 2.0], rtol=0, atol=1e-11)
+    True
+    """
+    bnorm = float(np.linalg.norm(b))
+    r = b - K @ x
+    rn = float(np.linalg.norm(r))
+    for _ in range(steps):
+        if not np.isfinite(rn) or rn <= tol * bnorm:
+            break
+        x = x + solve(r)
+        r = b - K @ x
+        rn, last = float(np.linalg.norm(r)), rn
+        if not rn <= 0.5 * last:
+            return None
+    return x if np.isfinite(rn) and rn <= tol * bnorm else None
 
 
 def _check_solution(K: sp.spmatrix, x: np.ndarray, b: np.ndarray, who: str) -> None:

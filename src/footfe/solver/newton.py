@@ -113,6 +113,7 @@ class SolverOptions:
     stall_fraction: float = 0.1
     status_refusals: int = 3  # converged iterations a contact status change may refuse per increment
     backend: str = "auto"
+    precision: str = "mixed"  # footfe.solver.linalg.LinearSolver's: single-precision Cholesky refined in double
     n_threads: int | None = None
     check_constraints: bool = True
     # ABAQUS's *STATIC, STABILIZE, for the first increment only: a spring of stiffness
@@ -416,7 +417,7 @@ class NewtonSolver:
         self.system = _System(self.asm, contributions)
         if stiff_bodies:
             self.system.stiff_bodies = StiffBodies(model.nodes, stiff_bodies)
-        self.lin = LinearSolver(opt.backend)
+        self.lin = LinearSolver(opt.backend, opt.precision)
         self.on_increment = on_increment
         n = model.n_dof
         self.u = np.zeros(n) if u0 is None else np.asarray(u0, float).reshape(-1).copy()
