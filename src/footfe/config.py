@@ -192,6 +192,11 @@ class SolverConfig(_Strict):
         "trial (the last, whose state is reported, and the augmentation updates keep 9); null: 9. Coarse "
         "baseline on one mesh (session 21): 76 iterations instead of 91 (solve and results 106 s instead of "
         "132 s), the same TMF within 0.2 N and the same peak pressures to 0.1 kPa; 2 instead of 4: 75"))
+    status_refusals: int = Field(0, ge=0, description=(
+        "converged iterates an increment's contact points opening or closing may refuse before it is accepted "
+        "anyway (the solver's default, 3, follows ABAQUS's severe-discontinuity iterations); the residual is "
+        "exact whatever the points' status, so 0 accepts any iterate inside the convergence criteria. An "
+        "augmented-Lagrangian update still refuses. Standard baseline, one mesh (session 26): 126 Newton iterations with 0 against 161 with 3 (35 of those 161 came after the force criterion first held); TMF 4391.6 against 4365.7 N; coarse: 64 against 67, the same peak pressures to 0.1 kPa"))
     max_iterations: int = Field(16, ge=2, description=(
         "Newton iterations before an increment is cut back (ABAQUS's I_C, 16): the push-off's increments "
         "converge in 5-10 at coarse and 7-14 at standard (session 20, symmetric friction tangent; the "

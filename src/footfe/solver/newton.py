@@ -111,7 +111,7 @@ class SolverOptions:
     # ~40 s each, would take hours to its target). None: off (ABAQUS has no such rule)
     stall_increments: int | None = None
     stall_fraction: float = 0.1
-    status_refusals: int = 3  # converged iterations a contact status change may refuse per increment
+    status_refusals: int = 3  # converged iterates contact points opening or closing may refuse per increment
     backend: str = "auto"
     precision: str = "mixed"  # footfe.solver.linalg.LinearSolver's: single-precision Cholesky refined in double
     n_threads: int | None = None
@@ -855,9 +855,12 @@ def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt,
             # increment's last iteration, where a refusal would only cut it back (the fresh
             # standard foot, session 25: inside the force criterion from iteration 14, refused at
             # 14, 15 and 16, then 10 more iterations at a quarter of the increment)
-            refusals = refusals + 1 if refusal is not None else refusals
-            last_chance = it == opt.max_iterations and getattr(refusal, "status_only", False)
-            if refusal is None or refusals > opt.status_refusals or last_chance:
+            # (an update that changed the problem, an augmented multiplier, always refuses: the
+            # iterate is in equilibrium with the old multipliers, not the new)
+            status_only = getattr(refusal, "status_only", False)
+            refusals += status_only
+            last_chance = it == opt.max_iterations and status_only
+            if refusal is None or (status_only and refusals > opt.status_refusals) or last_chance:
                 rec.reason = by_norm
                 if refusal is not None:
                     rec.reason = "; ".join(r for r in (by_norm, f"accepted within tolerance although {refusal[0].lower()}{refusal[1:]}") if r)
