@@ -3,8 +3,10 @@
     python benchmarks/bench_linear.py [--cells 16 24 32] [--superlu-max-dof 40000]
 
 Box with the face z = 0 clamped, K assembled by footfe at u = 0 (St Venant-Kirchhoff = Hooke at
-small strain), nu = 0.3 and 0.475. Times: factorisation + solve (CHOLMOD: symbolic analysis
-included on the first call, and a refactorisation with the analysis reused, as in Newton).
+small strain), nu = 0.3 and 0.475. Times: factorisation + solve (symbolic analysis included on the
+first call, and a refactorisation with the analysis reused, as in Newton). PARDISO runs in both
+precisions: 'pardiso' in double, 'mixed' its single-precision Cholesky refined in double (footfe's
+default, footfe.solver.linalg.LinearSolver).
 """
 
 from __future__ import annotations
@@ -38,10 +40,13 @@ def main() -> None:
             _, K, _ = Assembler(model).assemble(np.zeros(model.n_dof))
             Kff = K[mask][:, mask].tocsc()
             b = np.ones(Kff.shape[0])
-            for backend in available_backends():
+            runs = [(b, "double") for b in available_backends()]
+            if "pardiso" in available_backends():
+                runs.insert(1, ("pardiso", "mixed"))
+            for backend, precision in runs:
                 if backend == "superlu" and Kff.shape[0] > a.superlu_max_dof:
                     continue
-                ls = LinearSolver(backend)
+                ls = LinearSolver(backend, precision)
                 t0 = time.perf_counter()
                 x = ls.solve(Kff, b)
                 t1 = time.perf_counter() - t0
@@ -49,7 +54,8 @@ def main() -> None:
                 x = ls.solve(Kff, b)
                 t2 = time.perf_counter() - t0
                 res = np.linalg.norm(Kff @ x - b) / np.linalg.norm(b)
-                print(f"{Kff.shape[0]:8d} {nu:6.3f} {backend:>9s} {t1:8.2f} {t2:10.2f} {res:9.1e}")
+                name = "mixed" if precision == "mixed" else backend
+                print(f"{Kff.shape[0]:8d} {nu:6.3f} {name:>9s} {t1:8.2f} {t2:10.2f} {res:9.1e}")
 
 
 if __name__ == "__main__":

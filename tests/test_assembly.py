@@ -58,3 +58,29 @@ def test_inverted_element_in_a_trial_state_is_reported():
     u[3 * model.solid_blocks[0].elements[0, 0] + 2] = 5.0  # push a node through its element
     with pytest.raises(InvertedElementsError):
         Assembler(model).assemble(u)
+
+
+def test_element_order_does_not_change_the_assembly_and_an_inversion_names_its_own_label():
+    """The assembler sorts each block's elements by their lowest node (scatter locality): the same
+    forces and tangent for any element order, and an inverted element reported by its block label."""
+    nodes, tets = box_tets((2.0, 1.0, 1.0), (3, 2, 2))
+    nodes = distort_interior(nodes, 0.05)
+    perm = np.random.default_rng(3).permutation(len(tets))
+    u = 0.03 * np.random.default_rng(4).standard_normal(3 * len(nodes))
+    out = []
+    for order in (np.arange(len(tets)), perm):
+        model = Model(nodes, [SolidBlock("s", tets[order], plantar_tissue(), labels=100 + order)])
+        f, K, _ = Assembler(model, n_threads=1).assemble(u)
+        out.append((f, K.toarray()))
+    assert np.allclose(out[0][0], out[1][0], rtol=0, atol=1e-13)
+    assert np.allclose(out[0][1], out[1][1], rtol=0, atol=1e-12)
+    model = Model(nodes, [SolidBlock("s", tets[perm], plantar_tissue(), labels=100 + perm)])
+    k = len(tets) - 1
+    a, b, c, d = nodes[tets[perm[k]]]
+    v = np.zeros((len(nodes), 3))
+    v[tets[perm[k], 0]] = 2.2 * ((b + c + d) / 3 - a)  # a node through the opposite face of one of its tets
+    x = (nodes + v)[tets[perm]]
+    inverted = np.einsum("ij,ij->i", np.cross(x[:, 1] - x[:, 0], x[:, 2] - x[:, 0]), x[:, 3] - x[:, 0]) <= 0
+    with pytest.raises(InvertedElementsError) as err:
+        Assembler(model, n_threads=1).assemble(v.ravel())
+    assert sorted(err.value.labels) == sorted((100 + perm)[inverted].tolist()) and inverted.sum() >= 1

@@ -41,6 +41,7 @@ class SolidData:
     V: np.ndarray  # (m,)
     material: object
     scatter: np.ndarray | None = None  # (m*144,) positions in the CSR data array
+    order: np.ndarray | None = None  # (m,) the block's element index of each row (rows sorted for locality)
     buffers: dict | None = None  # element force / stiffness arrays reused between calls (no page faults)
 
     def buffer(self, name: str, shape: tuple) -> np.ndarray:
@@ -97,9 +98,14 @@ class Assembler:
         X = model.nodes
         self.solids: list[tuple[str, SolidData]] = []
         for b in model.solid_blocks:
-            dN, V = tet_gradients(X[b.elements])
-            dofs = (3 * b.elements[:, :, None] + np.arange(3)).reshape(-1, 12)
-            self.solids.append((b.name, SolidData(b.elements, dofs, dN, V, b.material)))
+            # elements in the order of their lowest node: the tangent's scatter then writes near
+            # where it wrote last (a mesher numbers nodes and tets far apart; the standard foot's
+            # scatter of 59 M entries took 0.35 s against 0.58 s in the mesh's order, session 21)
+            order = np.argsort(b.elements.min(axis=1), kind="stable")
+            el = b.elements[order]
+            dN, V = tet_gradients(X[el])
+            dofs = (3 * el[:, :, None] + np.arange(3)).reshape(-1, 12)
+            self.solids.append((b.name, SolidData(el, dofs, dN, V, b.material, order=order)))
         self.trusses: list[tuple[str, TrussData]] = []
         for b in model.truss_blocks:
             L0 = np.linalg.norm(X[b.elements[:, 1]] - X[b.elements[:, 0]], axis=1)
@@ -265,7 +271,7 @@ class Assembler:
                 if len(bad):
                     blk = next(b for b in self.model.solid_blocks if b.name == name)
                     where = self.model.nodes[d.elements[bad[0]]].mean(axis=0)
-                    raise InvertedElementsError(len(bad), name, blk.labels[bad].tolist(), where)
+                    raise InvertedElementsError(len(bad), name, blk.labels[d.order[bad]].tolist(), where)
                 f += np.bincount(d.dofs.ravel(), weights=fe.ravel(), minlength=self.n_dof)
                 a = np.abs(fe)
                 abs_sum += float(a.sum())
