@@ -625,7 +625,7 @@ def test_linear_solver_resolve_reuses_the_last_factorisation_of_every_backend():
 
 
 def test_mixed_precision_cholesky_is_refined_to_its_tolerance_or_falls_back_to_double():
-    """PARDISO's single-precision Cholesky with refinement in double: the solution (and a reused
+    """PARDISO's single-precision Cholesky preconditioning CG in double: the solution (and a reused
     factorisation's) within REFINE_TOL of the right-hand side, as spsolve's to that accuracy; a
     matrix single precision cannot hold (2x2 blocks with eigenvalues 2 and 1e-9: in float32 each
     block is singular) is solved exactly in double, and the next factorisations stay double."""
@@ -650,7 +650,7 @@ def test_mixed_precision_cholesky_is_refined_to_its_tolerance_or_falls_back_to_d
     assert np.linalg.norm(K @ x - b1) <= linalg.REFINE_TOL * np.linalg.norm(b1)
     assert np.linalg.norm(x - exact) <= 1e-4 * np.linalg.norm(exact)
     assert np.linalg.norm(K @ ls.resolve(b2) - b2) <= linalg.REFINE_TOL * np.linalg.norm(b2)
-    # without refinement the single-precision solution is well outside that tolerance
+    # without CG the single-precision solution is well outside that tolerance
     single = ls._pardiso[2, True]
     assert np.linalg.norm(K @ single.resolve(b1) - b1) > 10 * linalg.REFINE_TOL * np.linalg.norm(b1)
 

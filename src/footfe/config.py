@@ -161,10 +161,10 @@ class LoadingConfig(_Strict):
 class SolverConfig(_Strict):
     backend: Literal["auto", "pardiso", "cholmod", "superlu"] = "auto"
     precision: Literal["mixed", "double"] = Field("mixed", description=(
-        "PARDISO's Cholesky of the tangent: 'mixed' factorises in single precision and refines each "
-        "solution in double to 1e-6 of its right-hand side (a double-precision factorisation where that "
-        "fails); 'double' only double. One standard push-off tangent (259k equations): 3.6 s against "
-        "7.7 s to factorise"))
+        "PARDISO's Cholesky of the tangent: 'mixed' factorises in single precision and solves with "
+        "conjugate gradients in double, that factorisation the preconditioner, to 1e-6 of the right-hand "
+        "side (a double-precision factorisation where that fails); 'double' only double. One standard "
+        "push-off tangent (259k equations): 3.6 s against 7.7 s to factorise"))
     technique: Literal["full newton", "quasi-newton"] = Field("full newton", description=(
         "ABAQUS's *SOLUTION TECHNIQUE: 'full newton' factorises the tangent every iteration; "
         "'quasi-newton' (FEBio's BFGS) once per increment, then BFGS updates"))

@@ -7,8 +7,8 @@
   friction), LU with pivoting, each with its symbolic analysis computed once per sparsity pattern
   and reused every Newton iteration. On the 26k-DOF contact tangent of benchmarks/bench_contact.py
   its Cholesky is about 2x CHOLMOD's and its LU costs about 1.5x its Cholesky. The Cholesky is
-  by default factorised in single precision and its solutions refined in double
-  (``precision="mixed"``, see :class:`LinearSolver`).
+  by default factorised in single precision and used to precondition conjugate gradients in
+  double (``precision="mixed"``, see :class:`LinearSolver`).
 - CHOLMOD (SuiteSparse, via scikit-sparse) for symmetric positive-definite tangents, and GMRES
   preconditioned with it for unsymmetric ones;
 - SciPy's SuperLU otherwise.
@@ -80,12 +80,15 @@ def coo_sum(mats: list) -> sp.coo_matrix:
 
 BACKENDS = ("auto", "pardiso", "cholmod", "superlu")
 PRECISIONS = ("mixed", "double")
-#: a mixed-precision solution is refined until ||b - K x|| <= REFINE_TOL ||b|| (one step from the
-#: single-precision solve's 4e-4 on the standard tangent): Newton's direction that exact is an
-#: inexact-Newton step whose forcing term is far below every convergence test (the increments end
-#: at ||R|| of 1e-3 to 1e-5 of the loads'), so the iterates converge as with an exact solve (Dembo,
-#: Eisenstat & Steihaug 1982); it is also _check_solution's bound
+#: a mixed-precision solution is iterated until ||b - K x|| <= REFINE_TOL ||b||: Newton's direction
+#: that exact is an inexact-Newton step whose forcing term is far below every convergence test (the
+#: increments end at ||R|| of 1e-3 to 1e-5 of the loads'), so the iterates converge as with an exact
+#: solve (Dembo, Eisenstat & Steihaug 1982); it is also _check_solution's bound
 REFINE_TOL = 1e-6
+#: conjugate-gradient iterations a mixed-precision solve may take before it is redone in double
+#: (standard push-off tangents: 1-2 where the single-precision solve's residual is ~4e-4, 7 where
+#: it is 0.19, the released first increment, where plain iterative refinement fell 2.2x a step)
+CG_MAXITER = 25
 #: factorisations made in double precision after a single-precision one failed, before it is tried again
 DOUBLE_AFTER_FAILURE = 8
 _INSTALLED = {"pardiso": _PyPardisoSolver is not None, "cholmod": _cholmod is not None, "superlu": True}
@@ -104,7 +107,7 @@ class _Pardiso:
     its analysis kept for the sparsity pattern it was made for. PARDISO reads CSR with sorted
     column indices, for type 2 the upper triangle only (diagonal included). ``single``: the
     factorisation in single precision (MKL's iparm(28) = 1, fixed at the analysis; the matrix and
-    the vectors cross as float32): :meth:`LinearSolver.solve` refines its solutions in double."""
+    the vectors cross as float32): :meth:`LinearSolver.solve` iterates on its solutions in double."""
 
     def __init__(self, mtype: int, single: bool = False) -> None:
         self.mtype = mtype
@@ -197,12 +200,13 @@ class LinearSolver:
     """Solves K x = b for sparse K (n, n). ``backend``: 'auto', 'pardiso', 'cholmod' or 'superlu'.
 
     ``precision`` (PARDISO's Cholesky only): 'mixed' factorises a symmetric tangent in single
-    precision and refines the solution in double (x += K_single^-1 (b - K x), the residual in
-    double) to ``REFINE_TOL``; where that fails (a zero pivot, or refinement that stalls: a tangent
-    too ill-conditioned for single precision) the same system is factorised in double, and the
-    next ``DOUBLE_AFTER_FAILURE`` factorisations stay double. 'double': double precision only.
+    precision and solves with conjugate gradients in double, that factorisation the preconditioner
+    (:func:`preconditioned_cg`), to ``REFINE_TOL``; where that fails (a zero pivot, or CG not
+    converging in ``CG_MAXITER``) the same system is factorised in double, and the next
+    ``DOUBLE_AFTER_FAILURE`` factorisations stay double. 'double': double precision only.
     Measured on a standard push-off tangent (259,326 equations, 132 M entries in L): the
-    factorisation 3.6 s against 7.7 s, the single-precision solution's relative residual 4.4e-4.
+    factorisation 3.6 s against 7.7 s, the single-precision solution's relative residual 4.4e-4
+    (one CG iteration then); on the released first increment's, 0.19 (7 iterations, 0.8 s).
 
     ``last_backend`` says which factorisation the last solve used; :meth:`resolve` solves another
     right-hand side with it (a quasi-Newton iteration's back-substitution).
@@ -278,10 +282,10 @@ class LinearSolver:
         return self._pardiso[key]
 
     def _mixed_solve(self, K: sp.csc_matrix, Kr: sp.csr_matrix, b: np.ndarray) -> np.ndarray | None:
-        """Single-precision Cholesky refined in double; None where it fails (then double)."""
+        """Single-precision Cholesky preconditioning CG in double; None where it fails (then double)."""
         solver = self._handle(2, single=True)
         try:
-            x = refine(K, b, solver(Kr, b), solver.resolve)
+            x = preconditioned_cg(K, b, solver(Kr, b), solver.resolve)
         except _PyPardisoError as exc:
             if exc.value != -4:
                 raise _pardiso_failure(exc) from None
@@ -293,7 +297,7 @@ class LinearSolver:
         self.last_backend = "pardiso-mixed"
 
         def resolve(r: np.ndarray) -> np.ndarray:
-            y = refine(K, r, solver.resolve(r), solver.resolve)
+            y = preconditioned_cg(K, r, solver.resolve(r), solver.resolve)
             return y if y is not None else self._pardiso_solve(K, r, True, mixed=False)
 
         self._resolve = resolve
@@ -380,31 +384,31 @@ def _pardiso_failure(exc) -> LinearSolverError:
                              "-4 zero pivot)")
 
 
-def refine(K: sp.spmatrix, b: np.ndarray, x: np.ndarray, solve, tol: float = REFINE_TOL, steps: int = 6) -> np.ndarray | None:
-    """Iterative refinement of ``x`` ~ K^-1 b with an approximate inverse ``solve`` (a
-    single-precision factorisation): x += solve(b - K x), the residual in double, until
-    ||b - K x|| <= tol ||b||. None if the residual is not finite or falls less than 2x in a step
-    (the approximation is too poor for this K) or ``steps`` do not reach tol.
+def preconditioned_cg(K: sp.spmatrix, b: np.ndarray, x0: np.ndarray, precondition, tol: float = REFINE_TOL,
+                      maxiter: int = CG_MAXITER) -> np.ndarray | None:
+    """x with ||b - K x|| <= tol ||b|| for symmetric positive-definite K, by conjugate gradients
+    (SciPy's) from ``x0``, ``precondition`` (r -> ~K^-1 r: a single-precision Cholesky) the
+    preconditioner; None if CG does not get there in ``maxiter`` iterations. With an accurate
+    preconditioner this is mixed-precision iterative refinement that a few ill-conditioned modes
+    cannot stall (CG deflates them): on a standard push-off tangent whose single-precision solve
+    left 0.19 of the right-hand side, plain refinement fell 2.2x a step, CG reached 1e-6 in 7.
 
     >>> import numpy as np, scipy.sparse as sp
     >>> K = sp.csc_matrix(np.array([[4.0, 1.0], [1.0, 3.0]]))
-    >>> approx = lambda r: r / np.array([4.0, 3.0])      # Jacobi as the rough inverse
-    >>> x = refine(K, np.array([1.0, 2.0]), approx(np.array([1.0, 2.0])), approx, tol=1e-12, steps=40)
+    >>> jacobi = lambda r: r / np.array([4.0, 3.0])      # a rough inverse as the preconditioner
+    >>> x = preconditioned_cg(K, np.array([1.0, 2.0]), np.zeros(2), jacobi, tol=1e-12)
     >>> np.allclose(K @ x, [1.0, 2.0], rtol=0, atol=1e-11)
     True
     """
     bnorm = float(np.linalg.norm(b))
-    r = b - K @ x
-    rn = float(np.linalg.norm(r))
-    for _ in range(steps):
-        if not np.isfinite(rn) or rn <= tol * bnorm:
-            break
-        x = x + solve(r)
-        r = b - K @ x
-        rn, last = float(np.linalg.norm(r)), rn
-        if not rn <= 0.5 * last:
-            return None
-    return x if np.isfinite(rn) and rn <= tol * bnorm else None
+    if not np.all(np.isfinite(x0)):
+        return None
+    if float(np.linalg.norm(b - K @ x0)) <= tol * bnorm:
+        return x0
+    M = spla.LinearOperator(K.shape, matvec=precondition, dtype=np.float64)
+    x, info = spla.cg(K, b, x0=x0, rtol=tol, atol=0.0, M=M, maxiter=maxiter)
+    ok = info == 0 and np.all(np.isfinite(x)) and float(np.linalg.norm(b - K @ x)) <= tol * bnorm
+    return x if ok else None
 
 
 def _check_solution(K: sp.spmatrix, x: np.ndarray, b: np.ndarray, who: str) -> None:
