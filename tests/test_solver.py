@@ -665,7 +665,12 @@ def test_mixed_precision_cholesky_is_refined_to_its_tolerance_or_falls_back_to_d
         assert ls.last_backend == "pardiso"
     ls.solve(K, b1)
     assert ls.last_backend == "pardiso-mixed"
-    assert len(ls._pardiso) == 1  # one Cholesky factor kept at a time
+    # an indefinite matrix fails single and double Cholesky alike: LU, and mixed precision stays
+    x = ls.solve((K - 1e6 * sp.eye(n)).tocsc(), b1)
+    assert ls.last_backend == "pardiso-lu" and ls.mixed_failures == 1
+    ls.solve(K, b1)
+    assert ls.last_backend == "pardiso-mixed"
+    assert len([k for k in ls._pardiso if k[0] == 2]) == 1  # one Cholesky factor kept at a time
 
 
 @pytest.mark.parametrize("problem", ["ogden", "friction"])

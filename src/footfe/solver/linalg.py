@@ -202,8 +202,9 @@ class LinearSolver:
     ``precision`` (PARDISO's Cholesky only): 'mixed' factorises a symmetric tangent in single
     precision and solves with conjugate gradients in double, that factorisation the preconditioner
     (:func:`preconditioned_cg`), to ``REFINE_TOL``; where that fails (a zero pivot, or CG not
-    converging in ``CG_MAXITER``) the same system is factorised in double, and the next
-    ``DOUBLE_AFTER_FAILURE`` factorisations stay double. 'double': double precision only.
+    converging in ``CG_MAXITER``) the same system is factorised in double, and if double's
+    Cholesky holds, the next ``DOUBLE_AFTER_FAILURE`` factorisations stay double (an indefinite
+    tangent goes to LU as before). 'double': double precision only.
     Measured on a standard push-off tangent (259,326 equations, 132 M entries in L): the
     factorisation 3.6 s against 7.7 s, the single-precision solution's relative residual 4.4e-4
     (one CG iteration then); on the released first increment's, 0.19 (7 iterations, 0.8 s).
@@ -291,8 +292,6 @@ class LinearSolver:
                 raise _pardiso_failure(exc) from None
             x = None
         if x is None:
-            self._double_left = DOUBLE_AFTER_FAILURE
-            self.mixed_failures += 1
             return None
         self.last_backend = "pardiso-mixed"
 
@@ -308,11 +307,13 @@ class LinearSolver:
         when it is unsymmetric or turns out not to be positive definite (PARDISO's error -4 at a zero
         or negative pivot)."""
         Kr = K.T.tocsr() if symmetric else K.tocsr()  # a symmetric K's CSC arrays read as CSR are K
+        single_failed = False
         if symmetric and mixed and self.precision == "mixed":
             if self._double_left == 0:
                 x = self._mixed_solve(K, Kr, b)
                 if x is not None:
                     return x
+                single_failed = True
             else:
                 self._double_left -= 1
         for mtype in ((2, 11) if symmetric else (11,)):
@@ -323,6 +324,11 @@ class LinearSolver:
                 if mtype == 2 and exc.value == -4:
                     continue
                 raise _pardiso_failure(exc) from None
+            if single_failed and mtype == 2:
+                # double precision held what single did not; an indefinite tangent (no Cholesky in
+                # either: LU) says nothing about single precision and changes nothing
+                self._double_left = DOUBLE_AFTER_FAILURE
+                self.mixed_failures += 1
             self.last_backend = "pardiso" if mtype == 2 else "pardiso-lu"
             _check_solution(K, x, b, "PARDISO")
             self._resolve = solver.resolve
