@@ -100,6 +100,12 @@ def test_search_finds_closest_facet_without_all_pairs():
     assert np.allclose(pr.gap, pts[:, 2])
     xp = np.einsum("nj,nji->ni", pr.bary, nodes[tris[pr.tri]])
     assert np.allclose(xp[:, :2], pts[:, :2])
+    # within a search radius: the points near the surface project as before, the rest find none
+    far = np.column_stack([pts[:, :2], np.where(np.arange(len(pts)) % 3 == 0, 5.0, pts[:, 2])])
+    prf = project_points(far, nodes, tris, k=8, radius=1.0, prefer=pr.tri)
+    lost = np.arange(len(pts)) % 3 == 0
+    assert (prf.tri[lost] == -1).all() and np.isinf(prf.gap[lost]).all() and not prf.bary[lost].any()
+    assert (prf.tri[~lost] == pr.tri[~lost]).all() and np.allclose(prf.gap[~lost], pr.gap[~lost])
 
 
 def test_frictionless_body_held_only_by_contact_is_rejected():

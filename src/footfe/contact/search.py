@@ -100,6 +100,14 @@ def project_points(points: np.ndarray, x_master: np.ndarray, tris: np.ndarray, k
     if k == 1:
         dist, idx = dist[:, None], idx[:, None]
     valid = idx < len(tris)
+    # points with no facet within the radius keep the empty projection, and the closest-point
+    # algebra runs for the rest only (the foot's heel and arch skin points lie beyond the pad's)
+    near = np.flatnonzero(valid.any(axis=1))
+    if len(near) == 0:
+        return out
+    valid, idx, points = valid[near], idx[near], points[near]
+    prefer = None if prefer is None else prefer[near]
+    n = len(near)
     idx_c = np.where(valid, idx, 0)
     a, b, c = A[idx_c], B[idx_c], C[idx_c]
     pk = np.broadcast_to(points[:, None, :], a.shape)
@@ -125,8 +133,8 @@ def project_points(points: np.ndarray, x_master: np.ndarray, tris: np.ndarray, k
         pick = np.where(has_keep, np.argmax(keep, axis=1), pick)
     ok = valid[np.arange(n), pick]
     rows = np.arange(n)
-    out.tri = np.where(ok, idx_c[rows, pick], -1)
-    out.bary = np.where(ok[:, None], best[rows, pick], 0.0)
-    out.normal = np.where(ok[:, None], nrm[rows, pick], 0.0)
-    out.gap = np.where(ok, gap[rows, pick], np.inf)
+    out.tri[near] = np.where(ok, idx_c[rows, pick], -1)
+    out.bary[near] = np.where(ok[:, None], best[rows, pick], 0.0)
+    out.normal[near] = np.where(ok[:, None], nrm[rows, pick], 0.0)
+    out.gap[near] = np.where(ok, gap[rows, pick], np.inf)
     return out
