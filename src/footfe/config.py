@@ -163,8 +163,9 @@ class SolverConfig(_Strict):
     precision: Literal["mixed", "double"] = Field("mixed", description=(
         "PARDISO's Cholesky of the tangent: 'mixed' factorises in single precision and solves with "
         "conjugate gradients in double, that factorisation the preconditioner, to 1e-6 of the right-hand "
-        "side (a double-precision factorisation where that fails); 'double' only double. One standard "
-        "push-off tangent (259k equations): 3.6 s against 7.7 s to factorise"))
+        "side (a double-precision factorisation where that fails); 'double' only double. A standard "
+        "push-off tangent (259k equations) refactorised and solved: 3.07 s against 4.19 s; a fresh standard "
+        "run (session 26) STD_CFG"))
     technique: Literal["full newton", "quasi-newton"] = Field("full newton", description=(
         "ABAQUS's *SOLUTION TECHNIQUE: 'full newton' factorises the tangent every iteration; "
         "'quasi-newton' (FEBio's BFGS) once per increment, then BFGS updates"))

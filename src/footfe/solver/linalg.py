@@ -205,9 +205,10 @@ class LinearSolver:
     converging in ``CG_MAXITER``) the same system is factorised in double, and if double's
     Cholesky holds, the next ``DOUBLE_AFTER_FAILURE`` factorisations stay double (an indefinite
     tangent goes to LU as before). 'double': double precision only.
-    Measured on a standard push-off tangent (259,326 equations, 132 M entries in L): the
-    factorisation 3.6 s against 7.7 s, the single-precision solution's relative residual 4.4e-4
-    (one CG iteration then); on the released first increment's, 0.19 (7 iterations, 0.8 s).
+    Measured on standard push-off tangents (259,326 equations, 132 M entries in L in double):
+    the single-precision solution's relative residual 2e-4 to 8e-4 before the first increment's
+    release (1-2 CG iterations), 1e-3 to 0.19 after it (5-7); the released tangent refactorised
+    and solved in 3.07 s mixed (7 CG iterations) against 4.19 s double.
 
     ``last_backend`` says which factorisation the last solve used; :meth:`resolve` solves another
     right-hand side with it (a quasi-Newton iteration's back-substitution).
