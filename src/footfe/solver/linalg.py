@@ -410,9 +410,8 @@ def preconditioned_cg(K: sp.spmatrix, b: np.ndarray, x0: np.ndarray, preconditio
     bnorm = float(np.linalg.norm(b))
     if not np.all(np.isfinite(x0)):
         return None
-    if float(np.linalg.norm(b - K @ x0)) <= tol * bnorm:
-        return x0
     M = spla.LinearOperator(K.shape, matvec=precondition, dtype=np.float64)
+    # (CG returns x0 at once where its residual is within tol already)
     x, info = spla.cg(K, b, x0=x0, rtol=tol, atol=0.0, M=M, maxiter=maxiter)
     ok = info == 0 and np.all(np.isfinite(x)) and float(np.linalg.norm(b - K @ x)) <= tol * bnorm
     return x if ok else None
