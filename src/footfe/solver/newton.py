@@ -113,7 +113,7 @@ class SolverOptions:
     stall_fraction: float = 0.1
     status_refusals: int = 3  # converged iterates contact points opening or closing may refuse per increment
     backend: str = "auto"
-    precision: str = "mixed"  # footfe.solver.linalg.LinearSolver's: single-precision Cholesky refined in double
+    precision: str = "mixed"  # footfe.solver.linalg.LinearSolver's: a single-precision Cholesky preconditioning CG in double
     n_threads: int | None = None
     check_constraints: bool = True
     # ABAQUS's *STATIC, STABILIZE, for the first increment only: a spring of stiffness
