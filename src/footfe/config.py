@@ -165,7 +165,7 @@ class SolverConfig(_Strict):
         "conjugate gradients in double, that factorisation the preconditioner, to 1e-6 of the right-hand "
         "side (a double-precision factorisation where that fails); 'double' only double. A standard "
         "push-off tangent (259k equations) refactorised and solved: 3.07 s against 4.19 s; a fresh standard "
-        "run (session 26): 111 iterations at 7.3 s each (session 25's, in double: 8.8 s)"))
+        "run (session 26): 111 iterations at 7.3 s each, another 129 at 8.3 s (session 25's, in double: 8.8 s)"))
     technique: Literal["full newton", "quasi-newton"] = Field("full newton", description=(
         "ABAQUS's *SOLUTION TECHNIQUE: 'full newton' factorises the tangent every iteration; "
         "'quasi-newton' (FEBio's BFGS) once per increment, then BFGS updates"))
