@@ -667,6 +667,56 @@ def test_two_pass_augmentation_switches_reach_both_passes():
     assert all(c.augment and c.force_augment and c.relaxation == 0.25 for c in two.passes)
 
 
+def test_sliding_points_the_full_newton_step_turned_back_get_the_stick_tangent():
+    """Within a line search, a point sliding at the shorter step that the full step turned back
+    (stuck, or sliding the other way) takes stick's tangent -k_t I there: with every point turned
+    back, the tangent is that of a pair whose friction cannot slip at all (mu = 1e6). Before the
+    line search and after the iteration, each point's own (sliding) tangent."""
+    import dataclasses
+
+    from footfe.contact.nts import NodeToSurface
+    from footfe.contact.verification import joint_model
+
+    m = joint_model(gap0=0.2, gap1=0.6, law=Hard(stiffness=50.0))
+    up = m.nodes[:, 2] > 1.0 + 1e-9
+    u0 = np.zeros((m.n_nodes, 3))
+    u0[up, 2] = -0.25
+    u0 = u0.ravel()
+
+    def pair_with(mu):
+        inter = Interaction("F", Hard(stiffness=50.0), Coulomb(mu, stick_slope=20.0, rounding=0.2))
+        c = NodeToSurface(m, dataclasses.replace(m.contact_pairs[0], interaction=inter))
+        c.begin_increment(u0)
+        c.accept_increment(u0)  # the closed points anchored here
+        c.begin_increment(u0)
+        return c
+
+    def slid(dx):
+        u = u0.reshape(-1, 3).copy()
+        u[up] += [dx, 0.3 * dx, 0.0]
+        return u.ravel()
+
+    c, stuck = pair_with(0.3), pair_with(1e6)
+    f_slide, K_slide, _ = c.evaluate(slid(0.5), True)
+    K_slide = K_slide.toarray()
+    assert (c._last["status"] == SLIP).sum() == (c._last["status"] > 0).sum() > 0  # mu p / k_t ~ 0.19 mm
+    K_stick = stuck.evaluate(slid(0.5), True)[1].toarray()
+    assert np.abs(K_slide - K_stick).max() > 0.1 * np.abs(K_stick).max()
+    c.begin_line_search()
+    c.evaluate(slid(-0.5), True)  # the full step: every point sliding the other way
+    c.full_step_evaluated()
+    f, K, _ = c.evaluate(slid(0.5), True)
+    assert np.allclose(K.toarray(), K_stick, rtol=0, atol=1e-9 * np.abs(K_stick).max())
+    assert np.array_equal(f, f_slide)  # the forces stay Coulomb's: only Newton's direction changes
+    c.end_iteration()
+    assert np.allclose(c.evaluate(slid(0.5), True)[1].toarray(), K_slide, rtol=0, atol=1e-12)
+    # a full step that kept them sliding forward changes nothing
+    c.begin_line_search()
+    c.evaluate(slid(0.8), True)
+    c.full_step_evaluated()
+    assert np.allclose(c.evaluate(slid(0.5), True)[1].toarray(), K_slide, rtol=0, atol=1e-12)
+
+
 def _friction_push(scale: float = 0.5):
     """The frictional block of cv.friction_block_model (mu 0.3, pressed, then pushed at 0.6 of its
     friction limit) and that push with its tangential load scaled by ``scale``: (model, press,

@@ -673,6 +673,59 @@ def test_mixed_precision_cholesky_is_refined_to_its_tolerance_or_falls_back_to_d
     assert len([k for k in ls._pardiso if k[0] == 2]) == 1  # one Cholesky factor kept at a time
 
 
+def test_mixed_precision_factor_keeps_its_analysis_while_the_pattern_only_grows_a_little():
+    """A tangent whose pattern grew by a few couplings (contact points reaching new facets) is
+    factorised on the analysed pattern, the new entries lumped onto their diagonals, and solved to
+    REFINE_TOL by CG with the tangent itself; a growth past LUMP_LIMIT, a pattern that lost entries
+    or a lumped factor CG cannot use (couplings far stiffer than their rows) gets a fresh analysis,
+    solved as well."""
+    import scipy.sparse as sp
+
+    from footfe.solver import linalg
+
+    if "pardiso" not in linalg.available_backends():
+        pytest.skip("pypardiso / MKL not installed")
+    rng = np.random.default_rng(5)
+    n = 2000
+    A = sp.random(n, n, density=0.003, random_state=3)
+    K = (A @ A.T + 5.0 * sp.eye(n)).tocsc()
+    b = rng.normal(size=n)
+
+    def coupled(K, m, c):
+        """K plus m springs of stiffness c between random DOFs it does not couple yet (SPD)."""
+        i, j = rng.integers(0, n, 4 * m), rng.integers(0, n, 4 * m)
+        new = (i != j) & (np.asarray(abs(K[i, j])).ravel() == 0)
+        i, j = i[new][:m], j[new][:m]
+        e = np.full(len(i), c)
+        C = sp.coo_matrix((np.concatenate([e, e, -e, -e]), (np.concatenate([i, j, i, j]), np.concatenate([i, j, j, i]))),
+                          shape=(n, n))
+        return (K + C).tocsc(), len(np.unique(np.minimum(i, j) * n + np.maximum(i, j)))
+
+    def solved(ls, K):
+        x = ls.solve(K, b)
+        assert ls.last_backend == "pardiso-mixed"
+        assert np.linalg.norm(K @ x - b) <= linalg.REFINE_TOL * np.linalg.norm(b)
+
+    ls = linalg.LinearSolver("pardiso")
+    solved(ls, K)
+    single = ls._pardiso[2, True]
+    assert single.analyses == 1 and single.lumped == 0
+    K2, m2 = coupled(K, 30, 1.0)
+    solved(ls, K2)
+    assert single.analyses == 1 and single.lumped == m2 > 20
+    K3, m3 = coupled(K2, 10, 2.0)  # grown again: still on the first analysis
+    solved(ls, K3)
+    assert single.analyses == 1 and single.lumped == m2 + m3
+    K4, _ = coupled(K3, 10, 1e9)  # the lumped factor useless to CG: analysed afresh
+    solved(ls, K4)
+    assert single.analyses == 2 and single.lumped == 0 and ls.lumping_failures == 1
+    big, m5 = coupled(K4, int(1.5 * linalg.LUMP_LIMIT * K4.nnz / 2), 1.0)
+    solved(ls, big)
+    assert m5 > linalg.LUMP_LIMIT * sp.triu(big).nnz and single.analyses == 3 and single.lumped == 0
+    solved(ls, K)  # fewer entries than analysed: a new analysis
+    assert single.analyses == 4 and single.lumped == 0 and ls.lumping_failures == 1
+
+
 @pytest.mark.parametrize("problem", ["ogden", "friction"])
 def test_quasi_newton_reaches_the_full_newton_solution_with_fewer_factorisations(problem, monkeypatch):
     """ABAQUS's *SOLUTION TECHNIQUE, TYPE=QUASI-NEWTON (FEBio's BFGS): the same equilibrium as

@@ -31,7 +31,7 @@ on the tangent plane (the global z axis if x is within 0.1 deg of n), t2 = n x t
 from __future__ import annotations
 
 import weakref
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.sparse as sp
@@ -490,6 +490,9 @@ class NodeToSurface:
         self._status_check = self.status_conv.copy()
         self._n_aug = 0
         self._last: dict | None = None
+        #: (status, traction) of every point at the line search's full Newton step (see
+        #: full_step_evaluated); None outside a line search
+        self._full_step: tuple[np.ndarray, np.ndarray] | None = None
         self.state: ContactState | None = None
         self.state = self._evaluate(np.zeros(model.n_dof), False)[2]
         self._last = None
@@ -617,6 +620,8 @@ class NodeToSurface:
             P = np.eye(3)[None] - np.einsum("ni,nj->nij", nc, nc)
             gT = np.einsum("nij,nj->ni", P, xs[ci] - xa)
             rm = return_map(gT, p[ci], self.friction.mu, self.kt[ci], self.friction.rounding)
+            if tangent and self._full_step is not None:
+                rm = self._stick_where_full_step_turns_back(rm, ci)
             tau[ci] = rm.tau
             status[ci] = np.where(rm.slip, SLIP, STICK)
             if self.plane is None:
@@ -687,6 +692,7 @@ class NodeToSurface:
         """Start an increment from the converged ``u_conv``. ``renew=False``: an increment at the
         converged one's load and state (a step's last increment iterated on to tighter criteria)
         keeps its facets, so it starts in that equilibrium."""
+        self._full_step = None
         if self.small is not None and self.pair.renew_each_increment:
             if not self._accepted and self.hold_on_retry:
                 # a retry at an unchanged load (the push-off's multiplier updates) starts again from
@@ -727,6 +733,7 @@ class NodeToSurface:
 
     def accept_increment(self, u):
         self._accepted = True
+        self._full_step = None
         _, _, st, _ = self._evaluate(u, False)
         self.state = st
         last = self._last
@@ -803,10 +810,43 @@ class NodeToSurface:
         differs = (status > 0) != (self._status_check > 0) if closure_only else status != self._status_check
         return int((differs & (p > 1e-2 * pmax)).sum())
 
+    def begin_line_search(self):
+        self._full_step = None
+
+    def full_step_evaluated(self):
+        """The last evaluation was the line search's full Newton step: the tangents at the shorter
+        steps it tries next take its stick / slip status (see _stick_where_full_step_turns_back)."""
+        if self.friction is not None and self._last is not None:
+            self._full_step = (self._last["status"].copy(), self._last["tau"].copy())
+
+    def _stick_where_full_step_turns_back(self, rm, ci):
+        """The return map's tangent with stick's (-k_t I) at the sliding points that the full
+        Newton step turned back (stuck there, or sliding the other way).
+
+        A sliding point's tangent has no stiffness along its slip, the one-sided derivative of
+        Coulomb's law going on: the next Newton step moves it back as if nothing held it, past its
+        anchor, where stick holds it with k_t. On the standard push-off 800-3000 skin points did so
+        in most iterations, the friction's work along the step 4-50 x what the tangent predicted:
+        the energy line search cut the steps to 0.35-0.55 and each iteration took off half the
+        residual. The cut step leaves those points sliding forward, so the next tangent would be
+        the same. The full step's status is the one a semi-smooth Newton method takes as the next
+        iteration's (the primal-dual active set, Hueber, Stadler & Wohlmuth 2008); where the line
+        search cut the step, the shorter step's tangent takes it too."""
+        pst, ptau = self._full_step
+        sliding = np.abs(rm.dtau_dp).sum(axis=1) > 0  # slipping, or on the rounded transition
+        back = sliding & ((pst[ci] == STICK) | (np.einsum("ni,ni->n", ptau[ci], rm.tau) < 0))
+        if not back.any():
+            return rm
+        D, dtau_dp = rm.D.copy(), rm.dtau_dp.copy()
+        D[back] = -self.kt[ci][back][:, None, None] * np.eye(3)[None]
+        dtau_dp[back] = 0.0
+        return replace(rm, D=D, dtau_dp=dtau_dp)
+
     def end_iteration(self):
         """The Newton iterate is final: its status is what the next iteration's is compared with
         (ABAQUS's rule: a state is accepted when no point changed status in the last iteration,
         not since the increment began)."""
+        self._full_step = None
         if self._last is not None:
             self._status_check = self._last["status"].copy()
 
@@ -913,8 +953,6 @@ class TwoPass:
     """
 
     def __init__(self, model: Model, pair: ContactPair):
-        from dataclasses import replace
-
         self.model, self.pair = model, pair
         mirror = replace(pair, slave=pair.master, master=pair.slave, two_pass=False)
         self.passes = (NodeToSurface(model, replace(pair, two_pass=False), weight=0.5), NodeToSurface(model, mirror, weight=0.5))
@@ -956,6 +994,14 @@ class TwoPass:
     def end_iteration(self):
         for c in self.passes:
             c.end_iteration()
+
+    def begin_line_search(self):
+        for c in self.passes:
+            c.begin_line_search()
+
+    def full_step_evaluated(self):
+        for c in self.passes:
+            c.full_step_evaluated()
 
     def check_iteration(self):
         # every pass, so that both update their multipliers in the same iterate

@@ -89,6 +89,14 @@ REFINE_TOL = 1e-6
 #: (standard push-off tangents: 1-2 where the single-precision solve's residual is ~4e-4, 7 where
 #: it is 0.19, the released first increment, where plain iterative refinement fell 2.2x a step)
 CG_MAXITER = 25
+#: at most this fraction of a tangent's entries may lie outside the pattern PARDISO analysed and be
+#: lumped onto the diagonal of the single-precision factor (LinearSolver, precision="mixed") before the
+#: pattern is analysed afresh
+LUMP_LIMIT = 0.01
+#: a solve on a lumped factor that took more CG iterations than this (the factor's preconditioning
+#: calls) has the next factorisation analyse its pattern afresh. Coarse push-off: 1-4 iterations
+#: with 9-530 entries lumped, 13-21 with 6-10k
+LUMP_CG_ITERATIONS = 8
 #: factorisations made in double precision after a single-precision one failed, before it is tried again
 DOUBLE_AFTER_FAILURE = 8
 _INSTALLED = {"pardiso": _PyPardisoSolver is not None, "cholmod": _cholmod is not None, "superlu": True}
@@ -140,6 +148,10 @@ class _Pardiso:
             self.solver.iparm[27] = 1
         self.key: tuple | None = None
         self.factored: sp.csr_matrix | None = None  # the matrix of the last factorisation
+        self._analysed: tuple | None = None  # (indptr, indices) of the analysed pattern
+        self._map: tuple | None = None  # (pattern key, _lumping_map) of the last grown pattern
+        self.analyses = 0
+        self.lumped = 0  # entries of the last factorised matrix lumped onto the diagonal
         self._upper: tuple | None = None  # (pattern key of K, kept entries, indices, indptr)
 
     def upper(self, K: sp.csr_matrix) -> sp.csr_matrix:
@@ -155,7 +167,9 @@ class _Pardiso:
         _, keep, indices, indptr = self._upper
         return sp.csr_matrix((K.data[keep], indices, indptr), shape=K.shape)
 
-    def __call__(self, K: sp.csr_matrix, b: np.ndarray) -> np.ndarray:
+    def __call__(self, K: sp.csr_matrix, b: np.ndarray, fresh_analysis: bool = False) -> np.ndarray:
+        """Factorise K (its analysis reused while the pattern holds; in single precision also while
+        the pattern only grew, see :meth:`_on_analysed_pattern`, unless ``fresh_analysis``) and solve."""
         if not K.has_sorted_indices:
             K = K.sorted_indices()
         A = self.upper(K) if self.mtype == 2 else K
@@ -165,6 +179,12 @@ class _Pardiso:
                 "(a node in no element, or held by nothing but boundary conditions on other DOFs)"
             )
         key = _pattern_key(A)
+        self.lumped = 0
+        if key != self.key and self.single and not fresh_analysis:
+            F = self._on_analysed_pattern(A, key)
+            if F is not None:
+                A = F
+                key = self.key
         if self.single:  # pypardiso passes the arrays' memory on: float32 values for MKL's single precision
             A = sp.csr_matrix((A.data.astype(np.float32), A.indices, A.indptr), shape=A.shape)
         if key != self.key:
@@ -172,10 +192,35 @@ class _Pardiso:
             self.solver.set_phase(11)  # ordering and symbolic factorisation
             self.solver._call_pardiso(A, b.astype(self.dtype))
             self.key = key
+            self.analyses += 1
+            self._analysed = (A.indptr.copy(), A.indices.copy())
+            self._map = None
         self.solver.set_phase(22)
         self.solver._call_pardiso(A, b.astype(self.dtype))
         self.factored = A
         return self.resolve(b)
+
+    def _on_analysed_pattern(self, A: sp.csr_matrix, key: tuple) -> sp.csr_matrix | None:
+        """A on the analysed pattern, each entry outside it lumped onto its two diagonals (a_ii and
+        a_jj += |a_ij|: the difference is positive semi-definite, so the matrix stays SPD and bounds
+        A from above); None where A's pattern does not contain the analysed one or too many entries
+        (``LUMP_LIMIT``) lie outside it. The preconditioned CG of :meth:`LinearSolver.solve` then
+        iterates with A itself: a Newton iteration whose contact couplings grew by a few hundred
+        entries (the push-off, in most of its iterations) costs a few CG iterations more instead
+        of PARDISO's analysis (0.8 s on the standard foot against 2.4 s for its factorisation)."""
+        if self._analysed is None:
+            return None
+        if self._map is None or self._map[0] != key:
+            self._map = (key, _lumping_map(self._analysed, A))
+        m = self._map[1]
+        if m is None:
+            return None
+        pos, rows, cols, dpos = m
+        data = A.data[pos]
+        lump = np.abs(A.data[dpos]) if len(dpos) else np.zeros(0)
+        data += np.bincount(rows, weights=lump, minlength=len(data)) + np.bincount(cols, weights=lump, minlength=len(data))
+        self.lumped = len(dpos)
+        return sp.csr_matrix((data, self._analysed[1], self._analysed[0]), shape=A.shape)
 
     def resolve(self, b: np.ndarray) -> np.ndarray:
         """Solve with the last factorisation (phase 33 only)."""
@@ -188,6 +233,7 @@ class _Pardiso:
             self.solver._call_pardiso(sp.identity(1, format="csr"), np.zeros(1))
             self.key = None
             self.factored = None
+            self._analysed = self._map = None
 
     def __del__(self) -> None:
         try:
@@ -233,6 +279,8 @@ class LinearSolver:
         self.precision = precision
         self._double_left = 0  # factorisations left in double precision after a mixed one failed
         self.mixed_failures = 0  # single-precision factorisations that fell back to double
+        self.lumping_failures = 0  # lumped single-precision factors (see _Pardiso) that CG could not use
+        self._reanalyse = False  # the next mixed factorisation analyses its pattern afresh
         self._symbolic = None
         self._pattern_key: tuple | None = None
         self._pardiso: dict[tuple[int, bool], _Pardiso] = {}
@@ -286,12 +334,25 @@ class LinearSolver:
     def _mixed_solve(self, K: sp.csc_matrix, Kr: sp.csr_matrix, b: np.ndarray) -> np.ndarray | None:
         """Single-precision Cholesky preconditioning CG in double; None where it fails (then double)."""
         solver = self._handle(2, single=True)
-        try:
-            x = preconditioned_cg(K, b, solver(Kr, b), solver.resolve)
-        except _PyPardisoError as exc:
-            if exc.value != -4:
-                raise _pardiso_failure(exc) from None
-            x = None
+        x = None
+        calls = [0]
+
+        def precondition(r: np.ndarray) -> np.ndarray:
+            calls[0] += 1
+            return solver.resolve(r)
+
+        for fresh in (self._reanalyse, True):
+            try:
+                x = preconditioned_cg(K, b, solver(Kr, b, fresh_analysis=fresh), precondition)
+            except _PyPardisoError as exc:
+                if exc.value != -4:
+                    raise _pardiso_failure(exc) from None
+            if x is not None or not solver.lumped:
+                break
+            self.lumping_failures += 1  # the lumped factor was too rough (or singular): the pattern itself
+        # CG iterations the lumped entries cost beyond the single-precision factor's own (1-7) are
+        # worth an analysis at about LUMP_CG_ITERATIONS (standard foot: 0.8 s against ~0.12 s each)
+        self._reanalyse = bool(solver.lumped) and calls[0] > LUMP_CG_ITERATIONS
         if x is None:
             return None
         self.last_backend = "pardiso-mixed"
@@ -384,6 +445,57 @@ class LinearSolver:
         self.last_backend = "superlu"
         self._resolve = lu.solve
         return x
+
+
+def _lumping_map(analysed: tuple, A: sp.csr_matrix):
+    """Where the entries of the analysed CSR pattern (indptr, indices) sit in A's (sorted, upper
+    triangle, diagonal first in each row), and A's entries outside it: (positions in A.data of the
+    analysed entries, the analysed positions of the outside entries' row and column diagonals,
+    their positions in A.data); None if A's pattern does not contain the analysed one or more than
+    ``LUMP_LIMIT`` of A's entries lie outside it."""
+    indptr0, indices0 = analysed
+    n = len(indptr0) - 1
+    if A.shape[0] != n or A.nnz < len(indices0) or A.nnz - len(indices0) > LUMP_LIMIT * A.nnz:
+        return None
+    c0, c1 = np.diff(indptr0), np.diff(A.indptr)
+    if np.any(c1 < c0):
+        return None
+    changed = np.flatnonzero(c1 != c0)
+    rows0 = np.repeat(np.arange(n), c0)
+    pos = np.arange(len(indices0)) + (A.indptr[:-1] - indptr0[:-1])[rows0]
+    outside = np.zeros(0, np.int64)
+    if len(changed):
+        # the grown rows, entry by entry (a few hundred of the ~250k): A's keys, the analysed keys
+        sel0 = _ranges(indptr0[changed], c0[changed])
+        sel1 = _ranges(A.indptr[changed], c1[changed])
+        k0 = rows0[sel0].astype(np.int64) * n + indices0[sel0]
+        r1 = np.repeat(changed, c1[changed])
+        k1 = r1.astype(np.int64) * n + A.indices[sel1]
+        at = np.searchsorted(k1, k0)
+        if np.any(at >= len(k1)) or np.any(k1[np.minimum(at, len(k1) - 1)] != k0):
+            return None
+        pos[sel0] = sel1[at]
+        inside = np.zeros(len(k1), bool)
+        inside[at] = True
+        outside = sel1[~inside]
+    if not np.array_equal(A.indices[pos], indices0):
+        return None
+    rows1 = np.repeat(np.arange(n), c1)[outside] if len(outside) else outside
+    cols1 = A.indices[outside].astype(np.int64)
+    d_r, d_c = indptr0[rows1], indptr0[cols1]
+    if np.any(rows1 == cols1) or np.any(indices0[d_r] != rows1) or np.any(indices0[d_c] != cols1):
+        return None  # a diagonal entry new or missing: nothing to lump onto
+    return pos, d_r, d_c, outside
+
+
+def _ranges(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """The index ranges [starts[i], starts[i] + counts[i]) one after another.
+
+    >>> _ranges(np.array([5, 0]), np.array([2, 3])).tolist()
+    [5, 6, 0, 1, 2]
+    """
+    ends = np.cumsum(counts)
+    return np.arange(ends[-1] if len(ends) else 0) - np.repeat(ends - counts - starts, counts)
 
 
 def _pardiso_failure(exc) -> LinearSolverError:

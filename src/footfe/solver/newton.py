@@ -214,7 +214,9 @@ class _System:
     a str whose ``status_only`` is True, footfe.contact.nts.StatusChange, which the solver lets
     pass at an increment's last iteration), ``status_changes() -> int`` (points whose
     status changed in the last iteration), ``end_iteration()`` (called after every iteration that
-    did not converge) and ``coupled_bodies(model)``.
+    did not converge), ``begin_line_search()`` and ``full_step_evaluated()`` (the line search's
+    first evaluation was its longest step: the tangents at the shorter ones may take its contact
+    status) and ``coupled_bodies(model)``.
     """
 
     def __init__(self, asm: Assembler, contributions):
@@ -936,6 +938,9 @@ def _line_search(system, u, delta, free, f_ext, opt, R0_free, tangent: bool = Tr
         # a system without stiff bodies (or a bare residual function) moves along the straight line
         return system(getattr(system, "advance", straight)(u, free, delta, s), tangent=tangent)
 
+    hook = getattr(system, "hook", None)
+    if hook is not None:
+        hook("begin_line_search")
     s = 1.0
     for _ in range(5):
         try:
@@ -949,6 +954,10 @@ def _line_search(system, u, delta, free, f_ext, opt, R0_free, tangent: bool = Tr
         raise InvertedElementsError(-1, "?")
     if R0_free is None:
         return s, f, K
+    if hook is not None:
+        # the tangents at shorter steps take the contact status this (longest) step reached
+        # (footfe.contact.nts.NodeToSurface.full_step_evaluated)
+        hook("full_step_evaluated")
     if not opt.line_search and (opt.blowup is None or s < 1.0
                                 or np.abs(f_ext[free] - f[free]).max() <= opt.blowup * np.abs(R0_free).max()):
         return s, f, K
