@@ -676,9 +676,9 @@ def test_mixed_precision_cholesky_is_refined_to_its_tolerance_or_falls_back_to_d
 def test_mixed_precision_factor_keeps_its_analysis_while_the_pattern_only_grows_a_little():
     """A tangent whose pattern grew by a few couplings (contact points reaching new facets) is
     factorised on the analysed pattern, the new entries lumped onto their diagonals, and solved to
-    REFINE_TOL by CG with the tangent itself; a growth past LUMP_LIMIT, a pattern that lost entries
-    or a lumped factor CG cannot use (couplings far stiffer than their rows) gets a fresh analysis,
-    solved as well."""
+    REFINE_TOL by CG with the tangent itself. The pattern is analysed afresh after a lumped solve
+    that cost LUMP_CG_EXTRA more CG iterations than the last unlumped one, where CG cannot use the
+    lumped factor (couplings far stiffer than their rows), past LUMP_LIMIT, and where entries went."""
     import scipy.sparse as sp
 
     from footfe.solver import linalg
@@ -710,20 +710,22 @@ def test_mixed_precision_factor_keeps_its_analysis_while_the_pattern_only_grows_
     solved(ls, K)
     single = ls._pardiso[2, True]
     assert single.analyses == 1 and single.lumped == 0
-    K2, m2 = coupled(K, 30, 1.0)
+    K2, m2 = coupled(K, 30, 0.01)  # soft couplings: CG hardly notices
     solved(ls, K2)
-    assert single.analyses == 1 and single.lumped == m2 > 20
-    K3, m3 = coupled(K2, 10, 2.0)  # grown again: still on the first analysis
+    assert single.analyses == 1 and single.lumped == m2 > 20 and not ls._reanalyse
+    K3, m3 = coupled(K2, 30, 10.0)  # grown again, stiffer: still the first analysis, but CG paid for it
     solved(ls, K3)
-    assert single.analyses == 1 and single.lumped == m2 + m3
-    K4, _ = coupled(K3, 10, 1e9)  # the lumped factor useless to CG: analysed afresh
+    assert single.analyses == 1 and single.lumped == m2 + m3 and ls._reanalyse
+    solved(ls, K3)
+    assert single.analyses == 2 and single.lumped == 0 and not ls._reanalyse
+    K4, _ = coupled(K3, 300, 1e4)  # a lumped factor CG cannot use: analysed afresh at once
     solved(ls, K4)
-    assert single.analyses == 2 and single.lumped == 0 and ls.lumping_failures == 1
-    big, m5 = coupled(K4, int(1.5 * linalg.LUMP_LIMIT * K4.nnz / 2), 1.0)
+    assert single.analyses == 3 and single.lumped == 0 and ls.lumping_failures == 1
+    big, m5 = coupled(K4, int(1.5 * linalg.LUMP_LIMIT * K4.nnz / 2), 1e-3)
     solved(ls, big)
-    assert m5 > linalg.LUMP_LIMIT * sp.triu(big).nnz and single.analyses == 3 and single.lumped == 0
+    assert m5 > linalg.LUMP_LIMIT * sp.triu(big).nnz and single.analyses == 4 and single.lumped == 0
     solved(ls, K)  # fewer entries than analysed: a new analysis
-    assert single.analyses == 4 and single.lumped == 0 and ls.lumping_failures == 1
+    assert single.analyses == 5 and single.lumped == 0 and ls.lumping_failures == 1
 
 
 @pytest.mark.parametrize("problem", ["ogden", "friction"])

@@ -93,10 +93,11 @@ CG_MAXITER = 25
 #: lumped onto the diagonal of the single-precision factor (LinearSolver, precision="mixed") before the
 #: pattern is analysed afresh
 LUMP_LIMIT = 0.01
-#: a solve on a lumped factor that took more CG iterations than this (the factor's preconditioning
-#: calls) has the next factorisation analyse its pattern afresh. Coarse push-off: 1-4 iterations
-#: with 9-530 entries lumped, 13-21 with 6-10k
-LUMP_CG_ITERATIONS = 8
+#: a solve on a lumped factor that took this many more CG iterations than the last solve on an
+#: unlumped one has the next factorisation analyse its pattern afresh: on the standard foot an
+#: analysis costs about 1.0 s, a CG iteration 0.1-0.12 s, and the released tangents take 6-7 CG
+#: iterations unlumped, 6-7 with 200-450 entries lumped, 9 with 3.6k, 15 with 4.5k, 22 with 7.6k
+LUMP_CG_EXTRA = 4
 #: factorisations made in double precision after a single-precision one failed, before it is tried again
 DOUBLE_AFTER_FAILURE = 8
 _INSTALLED = {"pardiso": _PyPardisoSolver is not None, "cholmod": _cholmod is not None, "superlu": True}
@@ -281,6 +282,7 @@ class LinearSolver:
         self.mixed_failures = 0  # single-precision factorisations that fell back to double
         self.lumping_failures = 0  # lumped single-precision factors (see _Pardiso) that CG could not use
         self._reanalyse = False  # the next mixed factorisation analyses its pattern afresh
+        self._cg_unlumped = 0  # CG iterations of the last mixed solve on an unlumped factor
         self._symbolic = None
         self._pattern_key: tuple | None = None
         self._pardiso: dict[tuple[int, bool], _Pardiso] = {}
@@ -350,9 +352,9 @@ class LinearSolver:
             if x is not None or not solver.lumped:
                 break
             self.lumping_failures += 1  # the lumped factor was too rough (or singular): the pattern itself
-        # CG iterations the lumped entries cost beyond the single-precision factor's own (1-7) are
-        # worth an analysis at about LUMP_CG_ITERATIONS (standard foot: 0.8 s against ~0.12 s each)
-        self._reanalyse = bool(solver.lumped) and calls[0] > LUMP_CG_ITERATIONS
+        self._reanalyse = bool(solver.lumped) and calls[0] > self._cg_unlumped + LUMP_CG_EXTRA
+        if not solver.lumped:
+            self._cg_unlumped = calls[0]
         if x is None:
             return None
         self.last_backend = "pardiso-mixed"
