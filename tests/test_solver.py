@@ -150,10 +150,10 @@ def test_unsymmetric_tangent_solved_by_gmres_on_the_cholmod_factor_of_its_symmet
     assert np.allclose(x, sp.linalg.spsolve(K, b), rtol=1e-7, atol=1e-9)
 
 
-def test_pardiso_cholesky_lu_and_their_failures():
-    """PARDISO: Cholesky of an SPD matrix, LU when a 'symmetric' matrix is indefinite or the
-    matrix is unsymmetric, each equal to SuperLU's answer; the analysis is reused while the
-    pattern holds; a singular matrix and an empty row are errors, not garbage or a crash."""
+def test_pardiso_ldlt_lu_and_their_failures():
+    """PARDISO: LDL^T of a symmetric matrix, definite or indefinite, LU of an unsymmetric one,
+    each equal to SuperLU's answer; the analysis is reused while the pattern holds; a singular
+    matrix and an empty row are errors, not garbage or a crash."""
     import scipy.sparse as sp
 
     from footfe.errors import LinearSolverError
@@ -169,12 +169,14 @@ def test_pardiso_cholesky_lu_and_their_failures():
     unsym = (spd + sp.random(n, n, density=0.001, random_state=3)).tocsc()
     b = rng.normal(size=n)
     ls = linalg.LinearSolver("pardiso", precision="double")
-    for K, sym, used in ((spd, True, "pardiso"), (spd * 2.0, True, "pardiso"), (indefinite, True, "pardiso-lu"),
-                         (unsym, False, "pardiso-lu")):
+    for K, sym, used, negative in ((spd, True, "pardiso", False), (spd * 2.0, True, "pardiso", False),
+                                   (indefinite, True, "pardiso", True), (unsym, False, "pardiso-lu", False)):
         x = ls.solve(K, b, symmetric=sym)
         assert ls.last_backend == used
         assert np.allclose(x, sp.linalg.spsolve(K, b), rtol=1e-8, atol=1e-10)
-    assert ls._pardiso[2, False].key is not None and len(ls._pardiso) == 2  # one analysis per matrix type
+        assert ls._pardiso[-2, False].indefinite == negative or not sym
+    assert ls._pardiso[-2, False].key is not None and len(ls._pardiso) == 2  # one analysis per matrix type
+    assert ls._pardiso[-2, False].analyses == 1
     singular = spd.copy()  # DOF 7 without stiffness, its entries kept as stored zeros
     cols = np.repeat(np.arange(n), np.diff(singular.indptr))
     singular.data[(singular.indices == 7) | (cols == 7)] = 0.0
@@ -627,8 +629,9 @@ def test_linear_solver_resolve_reuses_the_last_factorisation_of_every_backend():
 def test_mixed_precision_cholesky_is_refined_to_its_tolerance_or_falls_back_to_double():
     """PARDISO's single-precision Cholesky preconditioning CG in double: the solution (and a reused
     factorisation's) within REFINE_TOL of the right-hand side, as spsolve's to that accuracy; a
-    matrix single precision cannot hold (2x2 blocks with eigenvalues 2 and 1e-9: in float32 each
-    block is singular) is solved exactly in double, and the next factorisations stay double."""
+    matrix single precision cannot hold (2x2 blocks with eigenvalues 2e4 and 1e-6 to 1e-2: in
+    float32 the soft one is lost) is solved exactly in double, and the next factorisations stay double; an
+    indefinite one is solved by GMRES on its single-precision LDL^T."""
     import scipy.sparse as sp
 
     from footfe.solver import linalg
@@ -651,12 +654,14 @@ def test_mixed_precision_cholesky_is_refined_to_its_tolerance_or_falls_back_to_d
     assert np.linalg.norm(x - exact) <= 1e-4 * np.linalg.norm(exact)
     assert np.linalg.norm(K @ ls.resolve(b2) - b2) <= linalg.REFINE_TOL * np.linalg.norm(b2)
     # without CG the single-precision solution is well outside that tolerance
-    single = ls._pardiso[2, True]
+    single = ls._pardiso[-2, True]
     assert np.linalg.norm(K @ single.resolve(b1) - b1) > 10 * linalg.REFINE_TOL * np.linalg.norm(b1)
 
-    eps = 1e-9
-    block = np.array([[1.0, 1.0 - eps], [1.0 - eps, 1.0]])
-    bad = sp.block_diag([block] * (n // 2), format="csc")
+    # 2x2 blocks of two stiff DOFs (1e4) whose difference is held by 1e-6 to 1e-2 (a bone on soft
+    # tissue): float32 keeps a - c to 1e-3, so the soft pivots are garbled or lost, by factors
+    # spread over decades, more than CG_MAXITER iterations of CG can correct
+    a, c = 1e4, 10.0 ** rng.uniform(-6.0, -2.0, n // 2)
+    bad = sp.block_diag([np.array([[a, a - ci], [a - ci, a]]) for ci in c], format="csc")
     x = ls.solve(bad, b1)
     assert ls.last_backend == "pardiso" and ls.mixed_failures == 1
     assert np.allclose(x, sp.linalg.spsolve(bad, b1), rtol=1e-6, atol=0)
@@ -665,12 +670,16 @@ def test_mixed_precision_cholesky_is_refined_to_its_tolerance_or_falls_back_to_d
         assert ls.last_backend == "pardiso"
     ls.solve(K, b1)
     assert ls.last_backend == "pardiso-mixed"
-    # an indefinite matrix fails single and double Cholesky alike: LU, and mixed precision stays
-    x = ls.solve((K - 1e6 * sp.eye(n)).tocsc(), b1)
-    assert ls.last_backend == "pardiso-lu" and ls.mixed_failures == 1
+    # an indefinite matrix: its single-precision LDL^T has negative pivots and GMRES in double
+    # solves it to the same tolerance
+    indefinite = (K - 1e6 * sp.eye(n)).tocsc()
+    x = ls.solve(indefinite, b1)
+    assert ls.last_backend == "pardiso-mixed" and ls.mixed_failures == 1 and ls._pardiso[-2, True].indefinite
+    assert np.linalg.norm(indefinite @ x - b1) <= linalg.REFINE_TOL * np.linalg.norm(b1)
+    assert np.linalg.norm(indefinite @ ls.resolve(b2) - b2) <= linalg.REFINE_TOL * np.linalg.norm(b2)
     ls.solve(K, b1)
-    assert ls.last_backend == "pardiso-mixed"
-    assert len([k for k in ls._pardiso if k[0] == 2]) == 1  # one Cholesky factor kept at a time
+    assert ls.last_backend == "pardiso-mixed" and not ls._pardiso[-2, True].indefinite
+    assert len([k for k in ls._pardiso if k[0] == -2]) == 1  # one symmetric factor kept at a time
 
 
 def test_mixed_precision_factor_keeps_its_analysis_while_the_pattern_only_grows_a_little():
@@ -708,7 +717,7 @@ def test_mixed_precision_factor_keeps_its_analysis_while_the_pattern_only_grows_
 
     ls = linalg.LinearSolver("pardiso")
     solved(ls, K)
-    single = ls._pardiso[2, True]
+    single = ls._pardiso[-2, True]
     assert single.analyses == 1 and single.lumped == 0
     K2, m2 = coupled(K, 30, 0.01)  # soft couplings: CG hardly notices
     solved(ls, K2)

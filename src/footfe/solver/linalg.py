@@ -2,13 +2,13 @@
 
 ``LinearSolver(backend="auto")`` uses, of what is installed:
 
-- PARDISO (Intel MKL, via pypardiso; FEBio's default solver): Cholesky of symmetric
-  positive-definite tangents and, when a tangent is indefinite or unsymmetric (consistent
-  friction), LU with pivoting, each with its symbolic analysis computed once per sparsity pattern
-  and reused every Newton iteration. On the 26k-DOF contact tangent of benchmarks/bench_contact.py
-  its Cholesky is about 2x CHOLMOD's and its LU costs about 1.5x its Cholesky. The Cholesky is
-  by default factorised in single precision and used to precondition conjugate gradients in
-  double (``precision="mixed"``, see :class:`LinearSolver`).
+- PARDISO (Intel MKL, via pypardiso; FEBio's default solver): LDL^T with Bunch-Kaufman pivoting
+  of symmetric tangents, definite or not (on a definite one as fast as a Cholesky), and LU with
+  pivoting of unsymmetric ones (consistent friction), each with its symbolic analysis computed
+  once per sparsity pattern and reused every Newton iteration. On the 26k-DOF contact tangent of
+  benchmarks/bench_contact.py its Cholesky is about 2x CHOLMOD's and its LU costs about 1.5x its
+  Cholesky. The symmetric factor is by default computed in single precision and used to
+  precondition a Krylov solver in double (``precision="mixed"``, see :class:`LinearSolver`).
 - CHOLMOD (SuiteSparse, via scikit-sparse) for symmetric positive-definite tangents, and GMRES
   preconditioned with it for unsymmetric ones;
 - SciPy's SuperLU otherwise.
@@ -112,9 +112,9 @@ def _pattern_key(K: sp.spmatrix) -> tuple:
 
 
 class _Pardiso:
-    """One PARDISO matrix type (2: real symmetric positive definite, 11: real unsymmetric) with
-    its analysis kept for the sparsity pattern it was made for. PARDISO reads CSR with sorted
-    column indices, for type 2 the upper triangle only (diagonal included). ``single``: the
+    """One PARDISO matrix type (-2: real symmetric indefinite, 11: real unsymmetric) with its
+    analysis kept for the sparsity pattern it was made for. PARDISO reads CSR with sorted column
+    indices, for type -2 the upper triangle only (diagonal included). ``single``: the
     factorisation in single precision (MKL's iparm(28) = 1, fixed at the analysis; the matrix and
     the vectors cross as float32): :meth:`LinearSolver.solve` iterates on its solutions in double."""
 
@@ -123,17 +123,21 @@ class _Pardiso:
         self.single = single
         self.dtype = np.float32 if single else np.float64
         self.solver = _PyPardisoSolver(mtype=mtype)
-        if mtype == 2:
-            # MKL's defaults (iparm(1) = 0) add two iterative-refinement steps to every solve, each a
-            # further back-substitution: a Cholesky factor needs none (no perturbed pivots: a zero
-            # pivot is error -4). Set explicitly: METIS ordering (the parallel one: 0.18 s instead of
-            # 0.24 s to analyse the coarse foot's pattern as type 1), no refinement, the symmetric
-            # default perturbation (1e-8), fill and flops reported. The refinement-free solve takes
-            # half the time (0.019 s against 0.044 s on the 26k-DOF contact tangent, 1e-14 relative
-            # residual).
+        if mtype == -2:
+            # Bunch-Kaufman LDL^T: on an SPD tangent the cost of a Cholesky (standard push-off,
+            # 259k equations, double: 4.13 s against 4.10 s; single 2.29 against 2.28), and an
+            # indefinite one (a tissue near instability, a bone about to lurch) factorises too,
+            # where Cholesky stops at a negative pivot and LU took 7.6 s with twice the fill. MKL's
+            # defaults (iparm(1) = 0) add two iterative-refinement steps to every solve, each a
+            # further back-substitution, and scale and match (MC64) for small diagonals that a
+            # stiffness tangent does not have. Set explicitly: METIS ordering (the parallel one:
+            # 0.18 s instead of 0.24 s to analyse the coarse foot's pattern as type 1), no
+            # refinement (a solution from perturbed pivots is checked, then redone by LU), the
+            # symmetric default perturbation (1e-8), fill and flops reported. The refinement-free
+            # solve takes half the time (0.019 s against 0.044 s on the 26k-DOF contact tangent).
             it = self.solver.iparm
             it[:] = 0
-            it[0], it[1], it[7], it[9], it[17], it[18] = 1, 3, 0, 8, -1, -1
+            it[0], it[1], it[7], it[9], it[10], it[12], it[17], it[18] = 1, 3, 0, 8, 0, 0, -1, -1
         else:
             # MKL's unsymmetric defaults scale the matrix and permute large entries to the diagonal
             # (iparm(11) = iparm(13) = 1, MC64 matching from the values), for matrices with zero or
@@ -173,7 +177,7 @@ class _Pardiso:
         the pattern only grew, see :meth:`_on_analysed_pattern`, unless ``fresh_analysis``) and solve."""
         if not K.has_sorted_indices:
             K = K.sorted_indices()
-        A = self.upper(K) if self.mtype == 2 else K
+        A = self.upper(K) if self.mtype == -2 else K
         if not np.diff(A.indptr).all():  # PARDISO crashes (SIGSEGV) on an empty row
             raise LinearSolverError(
                 "the tangent stiffness has an empty row: some degree of freedom has no stiffness at all "
@@ -200,6 +204,11 @@ class _Pardiso:
         self.solver._call_pardiso(A, b.astype(self.dtype))
         self.factored = A
         return self.resolve(b)
+
+    @property
+    def indefinite(self) -> bool:
+        """The last LDL^T factorisation had negative pivots (iparm(23), the inertia's negative count)."""
+        return self.mtype == -2 and int(self.solver.iparm[22]) > 0
 
     def _on_analysed_pattern(self, A: sp.csr_matrix, key: tuple) -> sp.csr_matrix | None:
         """A on the analysed pattern, each entry outside it lumped onto its two diagonals (a_ii and
@@ -246,12 +255,13 @@ class _Pardiso:
 class LinearSolver:
     """Solves K x = b for sparse K (n, n). ``backend``: 'auto', 'pardiso', 'cholmod' or 'superlu'.
 
-    ``precision`` (PARDISO's Cholesky only): 'mixed' factorises a symmetric tangent in single
-    precision and solves with conjugate gradients in double, that factorisation the preconditioner
-    (:func:`preconditioned_cg`), to ``REFINE_TOL``; where that fails (a zero pivot, or CG not
-    converging in ``CG_MAXITER``) the same system is factorised in double, and if double's
-    Cholesky holds, the next ``DOUBLE_AFTER_FAILURE`` factorisations stay double (an indefinite
-    tangent goes to LU as before). 'double': double precision only.
+    ``precision`` (PARDISO's symmetric factor only): 'mixed' factorises a symmetric tangent in
+    single precision and solves with conjugate gradients in double (GMRES where the factor has
+    negative pivots), that factorisation the preconditioner (:func:`preconditioned_cg`), to
+    ``REFINE_TOL``; where that fails (CG or GMRES not converging in ``CG_MAXITER``) the same
+    system is factorised in double, and the next ``DOUBLE_AFTER_FAILURE`` factorisations stay
+    double. A factorisation whose pattern grew a little since its analysis keeps that analysis
+    (:meth:`_Pardiso._on_analysed_pattern`). 'double': double precision only.
     Measured on standard push-off tangents (259,326 equations, 132 M entries in L in double):
     the single-precision solution's relative residual 2e-4 to 8e-4 before the first increment's
     release (1-2 CG iterations), 1e-3 to 0.19 after it (5-7); the released tangent refactorised
@@ -328,14 +338,15 @@ class LinearSolver:
         key = (mtype, single)
         if key not in self._pardiso:
             other = self._pardiso.pop((mtype, not single), None)
-            if other is not None:  # one Cholesky factor in memory at a time (standard: 1.3 GB in double)
+            if other is not None:  # one symmetric factor in memory at a time (standard: 1.3 GB in double)
                 other.release()
             self._pardiso[key] = _Pardiso(mtype, single)
         return self._pardiso[key]
 
     def _mixed_solve(self, K: sp.csc_matrix, Kr: sp.csr_matrix, b: np.ndarray) -> np.ndarray | None:
-        """Single-precision Cholesky preconditioning CG in double; None where it fails (then double)."""
-        solver = self._handle(2, single=True)
+        """Single-precision LDL^T preconditioning CG in double (GMRES where the factor has negative
+        pivots: CG needs a definite matrix); None where it fails (then double)."""
+        solver = self._handle(-2, single=True)
         x = None
         calls = [0]
 
@@ -345,7 +356,9 @@ class LinearSolver:
 
         for fresh in (self._reanalyse, True):
             try:
-                x = preconditioned_cg(K, b, solver(Kr, b, fresh_analysis=fresh), precondition)
+                x0 = solver(Kr, b, fresh_analysis=fresh)
+                refine = preconditioned_gmres if solver.indefinite else preconditioned_cg
+                x = refine(K, b, x0, precondition)
             except _PyPardisoError as exc:
                 if exc.value != -4:
                     raise _pardiso_failure(exc) from None
@@ -360,16 +373,16 @@ class LinearSolver:
         self.last_backend = "pardiso-mixed"
 
         def resolve(r: np.ndarray) -> np.ndarray:
-            y = preconditioned_cg(K, r, solver.resolve(r), solver.resolve)
+            y = refine(K, r, solver.resolve(r), solver.resolve)
             return y if y is not None else self._pardiso_solve(K, r, True, mixed=False)
 
         self._resolve = resolve
         return x
 
     def _pardiso_solve(self, K: sp.csc_matrix, b: np.ndarray, symmetric: bool, mixed: bool = True) -> np.ndarray:
-        """Cholesky for a symmetric tangent (mixed precision first, see the class); LU with pivoting
-        when it is unsymmetric or turns out not to be positive definite (PARDISO's error -4 at a zero
-        or negative pivot)."""
+        """LDL^T (Bunch-Kaufman) for a symmetric tangent (mixed precision first, see the class); LU
+        with pivoting when it is unsymmetric, or where LDL^T's perturbed pivots (a numerically
+        singular tangent) left a solution that does not satisfy the system."""
         Kr = K.T.tocsr() if symmetric else K.tocsr()  # a symmetric K's CSC arrays read as CSR are K
         single_failed = False
         if symmetric and mixed and self.precision == "mixed":
@@ -380,21 +393,26 @@ class LinearSolver:
                 single_failed = True
             else:
                 self._double_left -= 1
-        for mtype in ((2, 11) if symmetric else (11,)):
+        for mtype in ((-2, 11) if symmetric else (11,)):
             solver = self._handle(mtype)
             try:
                 x = solver(Kr, b)
             except _PyPardisoError as exc:
-                if mtype == 2 and exc.value == -4:
+                if mtype == -2 and exc.value == -4:
                     continue
                 raise _pardiso_failure(exc) from None
-            if single_failed and mtype == 2:
-                # double precision held what single did not; an indefinite tangent (no Cholesky in
-                # either: LU) says nothing about single precision and changes nothing
-                self._double_left = DOUBLE_AFTER_FAILURE
-                self.mixed_failures += 1
-            self.last_backend = "pardiso" if mtype == 2 else "pardiso-lu"
-            _check_solution(K, x, b, "PARDISO")
+            if mtype == -2:
+                try:
+                    _check_solution(K, x, b, "PARDISO")
+                except LinearSolverError:
+                    continue
+                if single_failed:
+                    # double precision held what single did not: the next few stay double
+                    self._double_left = DOUBLE_AFTER_FAILURE
+                    self.mixed_failures += 1
+            else:
+                _check_solution(K, x, b, "PARDISO")
+            self.last_backend = "pardiso" if mtype == -2 else "pardiso-lu"
             self._resolve = solver.resolve
             return x
         raise AssertionError("unreachable")  # pragma: no cover
@@ -508,7 +526,7 @@ def _pardiso_failure(exc) -> LinearSolverError:
 def preconditioned_cg(K: sp.spmatrix, b: np.ndarray, x0: np.ndarray, precondition, tol: float = REFINE_TOL,
                       maxiter: int = CG_MAXITER) -> np.ndarray | None:
     """x with ||b - K x|| <= tol ||b|| for symmetric positive-definite K, by conjugate gradients
-    (SciPy's) from ``x0``, ``precondition`` (r -> ~K^-1 r: a single-precision Cholesky) the
+    (SciPy's) from ``x0``, ``precondition`` (r -> ~K^-1 r: a single-precision factor) the
     preconditioner; None if CG does not get there in ``maxiter`` iterations. With an accurate
     preconditioner this is mixed-precision iterative refinement that a few ill-conditioned modes
     cannot stall (CG deflates them): on a standard push-off tangent whose single-precision solve
@@ -528,6 +546,26 @@ def preconditioned_cg(K: sp.spmatrix, b: np.ndarray, x0: np.ndarray, preconditio
     # (CG returns x0 at once where its residual is within tol already)
     x, info = spla.cg(K, b, x0=x0, rtol=tol, atol=0.0, M=M, maxiter=maxiter)
     ok = info == 0 and np.all(np.isfinite(x)) and float(np.linalg.norm(b - K @ x)) <= tol * bnorm
+    return x if ok else None
+
+
+def preconditioned_gmres(K: sp.spmatrix, b: np.ndarray, x0: np.ndarray, precondition, tol: float = REFINE_TOL,
+                         maxiter: int = CG_MAXITER) -> np.ndarray | None:
+    """:func:`preconditioned_cg` for a symmetric indefinite K (a single-precision LDL^T with
+    negative pivots the preconditioner): GMRES, unrestarted for ``maxiter`` iterations.
+
+    >>> import numpy as np, scipy.sparse as sp
+    >>> K = sp.csc_matrix(np.array([[4.0, 1.0], [1.0, -3.0]]))
+    >>> x = preconditioned_gmres(K, np.array([1.0, 2.0]), np.zeros(2), lambda r: r / np.array([4.0, -3.0]), tol=1e-12)
+    >>> np.allclose(K @ x, [1.0, 2.0], rtol=0, atol=1e-11)
+    True
+    """
+    bnorm = float(np.linalg.norm(b))
+    if not np.all(np.isfinite(x0)):
+        return None
+    M = spla.LinearOperator(K.shape, matvec=precondition, dtype=np.float64)
+    x, info = spla.gmres(K, b, x0=x0, rtol=tol, atol=0.0, M=M, restart=maxiter, maxiter=1)
+    ok = np.all(np.isfinite(x)) and float(np.linalg.norm(b - K @ x)) <= tol * bnorm
     return x if ok else None
 
 
