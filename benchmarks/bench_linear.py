@@ -5,7 +5,7 @@
 Box with the face z = 0 clamped, K assembled by footfe at u = 0 (St Venant-Kirchhoff = Hooke at
 small strain), nu = 0.3 and 0.475. Times: factorisation + solve (symbolic analysis included on the
 first call, and a refactorisation with the analysis reused, as in Newton). PARDISO runs in both
-precisions: 'pardiso' in double, 'mixed' its single-precision Cholesky refined in double (footfe's
+precisions: 'pardiso' in double, 'mixed' its single-precision LDL^T refined in double (footfe's
 default, footfe.solver.linalg.LinearSolver).
 """
 

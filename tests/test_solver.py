@@ -631,7 +631,7 @@ def test_mixed_precision_cholesky_is_refined_to_its_tolerance_or_falls_back_to_d
     factorisation's) within REFINE_TOL of the right-hand side, as spsolve's to that accuracy; a
     matrix single precision cannot hold (2x2 blocks with eigenvalues 2e4 and 1e-6 to 1e-2: in
     float32 the soft one is lost) is solved exactly in double, and the next factorisations stay double; an
-    indefinite one is solved by GMRES on its single-precision LDL^T."""
+    indefinite one in double, and the next one alone."""
     import scipy.sparse as sp
 
     from footfe.solver import linalg
@@ -670,15 +670,17 @@ def test_mixed_precision_cholesky_is_refined_to_its_tolerance_or_falls_back_to_d
         assert ls.last_backend == "pardiso"
     ls.solve(K, b1)
     assert ls.last_backend == "pardiso-mixed"
-    # an indefinite matrix: its single-precision LDL^T has negative pivots and GMRES in double
-    # solves it to the same tolerance
+    # an indefinite matrix (negative pivots in single and double precision): solved by the
+    # double-precision LDL^T, the next factorisation double too, then mixed again, with no
+    # mixed-precision failure counted
     indefinite = (K - 1e6 * sp.eye(n)).tocsc()
     x = ls.solve(indefinite, b1)
-    assert ls.last_backend == "pardiso-mixed" and ls.mixed_failures == 1 and ls._pardiso[-2, True].indefinite
-    assert np.linalg.norm(indefinite @ x - b1) <= linalg.REFINE_TOL * np.linalg.norm(b1)
-    assert np.linalg.norm(indefinite @ ls.resolve(b2) - b2) <= linalg.REFINE_TOL * np.linalg.norm(b2)
+    assert ls.last_backend == "pardiso" and ls.mixed_failures == 1 and ls._pardiso[-2, False].indefinite
+    assert np.allclose(x, sp.linalg.spsolve(indefinite, b1), rtol=1e-6, atol=0)
     ls.solve(K, b1)
-    assert ls.last_backend == "pardiso-mixed" and not ls._pardiso[-2, True].indefinite
+    assert ls.last_backend == "pardiso" and not ls._pardiso[-2, False].indefinite
+    ls.solve(K, b1)
+    assert ls.last_backend == "pardiso-mixed" and ls.mixed_failures == 1
     assert len([k for k in ls._pardiso if k[0] == -2]) == 1  # one symmetric factor kept at a time
 
 
@@ -727,7 +729,7 @@ def test_mixed_precision_factor_keeps_its_analysis_while_the_pattern_only_grows_
     assert single.analyses == 1 and single.lumped == m2 + m3 and ls._reanalyse
     solved(ls, K3)
     assert single.analyses == 2 and single.lumped == 0 and not ls._reanalyse
-    K4, _ = coupled(K3, 300, 1e4)  # a lumped factor CG cannot use: analysed afresh at once
+    K4, _ = coupled(K3, 100, 1e6)  # a lumped factor CG cannot use: analysed afresh at once
     solved(ls, K4)
     assert single.analyses == 3 and single.lumped == 0 and ls.lumping_failures == 1
     big, m5 = coupled(K4, int(1.5 * linalg.LUMP_LIMIT * K4.nnz / 2), 1e-3)

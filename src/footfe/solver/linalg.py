@@ -91,8 +91,10 @@ REFINE_TOL = 1e-6
 CG_MAXITER = 25
 #: at most this fraction of a tangent's entries may lie outside the pattern PARDISO analysed and be
 #: lumped onto the diagonal of the single-precision factor (LinearSolver, precision="mixed") before the
-#: pattern is analysed afresh
-LUMP_LIMIT = 0.01
+#: pattern is analysed afresh. Standard push-off (5.2 M entries in the upper triangle): up to 2.4k
+#: lumped cost no CG iteration, 3.6k 2-3, 4.5-9.6k 7-14, 17-19k (pad couplings) 3-5, and 27k (a
+#: joint's facets renewed) more than CG_MAXITER; coarse: 3.2-3.6k cost 1-3, 6-10k 9-17
+LUMP_LIMIT = 0.003
 #: a solve on a lumped factor that took this many more CG iterations than the last solve on an
 #: unlumped one has the next factorisation analyse its pattern afresh: on the standard foot an
 #: analysis costs about 1.0 s, a CG iteration 0.1-0.12 s, and the released tangents take 6-7 CG
@@ -256,11 +258,12 @@ class LinearSolver:
     """Solves K x = b for sparse K (n, n). ``backend``: 'auto', 'pardiso', 'cholmod' or 'superlu'.
 
     ``precision`` (PARDISO's symmetric factor only): 'mixed' factorises a symmetric tangent in
-    single precision and solves with conjugate gradients in double (GMRES where the factor has
-    negative pivots), that factorisation the preconditioner (:func:`preconditioned_cg`), to
-    ``REFINE_TOL``; where that fails (CG or GMRES not converging in ``CG_MAXITER``) the same
-    system is factorised in double, and the next ``DOUBLE_AFTER_FAILURE`` factorisations stay
-    double. A factorisation whose pattern grew a little since its analysis keeps that analysis
+    single precision and solves with conjugate gradients in double, that factorisation the
+    preconditioner (:func:`preconditioned_cg`), to ``REFINE_TOL``. Where that fails (CG not
+    converging in ``CG_MAXITER``) the same system is factorised in double, and the next
+    ``DOUBLE_AFTER_FAILURE`` factorisations stay double; where the single-precision factor has
+    negative pivots, too, unless the tangent is indefinite in double as well, when the next one
+    alone is. A factorisation whose pattern grew a little since its analysis keeps that analysis
     (:meth:`_Pardiso._on_analysed_pattern`). 'double': double precision only.
     Measured on standard push-off tangents (259,326 equations, 132 M entries in L in double):
     the single-precision solution's relative residual 2e-4 to 8e-4 before the first increment's
@@ -344,8 +347,9 @@ class LinearSolver:
         return self._pardiso[key]
 
     def _mixed_solve(self, K: sp.csc_matrix, Kr: sp.csr_matrix, b: np.ndarray) -> np.ndarray | None:
-        """Single-precision LDL^T preconditioning CG in double (GMRES where the factor has negative
-        pivots: CG needs a definite matrix); None where it fails (then double)."""
+        """Single-precision LDL^T preconditioning CG in double; None where it fails or the factor
+        has negative pivots (then double: on the standard push-off every single-precision factor
+        of an indefinite tangent, 6 in a run, left GMRES short of REFINE_TOL after CG_MAXITER)."""
         solver = self._handle(-2, single=True)
         x = None
         calls = [0]
@@ -357,8 +361,7 @@ class LinearSolver:
         for fresh in (self._reanalyse, True):
             try:
                 x0 = solver(Kr, b, fresh_analysis=fresh)
-                refine = preconditioned_gmres if solver.indefinite else preconditioned_cg
-                x = refine(K, b, x0, precondition)
+                x = None if solver.indefinite else preconditioned_cg(K, b, x0, precondition)
             except _PyPardisoError as exc:
                 if exc.value != -4:
                     raise _pardiso_failure(exc) from None
@@ -373,7 +376,7 @@ class LinearSolver:
         self.last_backend = "pardiso-mixed"
 
         def resolve(r: np.ndarray) -> np.ndarray:
-            y = refine(K, r, solver.resolve(r), solver.resolve)
+            y = preconditioned_cg(K, r, solver.resolve(r), solver.resolve)
             return y if y is not None else self._pardiso_solve(K, r, True, mixed=False)
 
         self._resolve = resolve
@@ -406,7 +409,11 @@ class LinearSolver:
                     _check_solution(K, x, b, "PARDISO")
                 except LinearSolverError:
                     continue
-                if single_failed:
+                if solver.indefinite:
+                    # indefinite in double too: so is the next tangent, as a rule (the standard
+                    # push-off's came in runs of 1-10), and its single-precision attempt would be lost
+                    self._double_left = max(self._double_left, 1)
+                elif single_failed:
                     # double precision held what single did not: the next few stay double
                     self._double_left = DOUBLE_AFTER_FAILURE
                     self.mixed_failures += 1
@@ -546,26 +553,6 @@ def preconditioned_cg(K: sp.spmatrix, b: np.ndarray, x0: np.ndarray, preconditio
     # (CG returns x0 at once where its residual is within tol already)
     x, info = spla.cg(K, b, x0=x0, rtol=tol, atol=0.0, M=M, maxiter=maxiter)
     ok = info == 0 and np.all(np.isfinite(x)) and float(np.linalg.norm(b - K @ x)) <= tol * bnorm
-    return x if ok else None
-
-
-def preconditioned_gmres(K: sp.spmatrix, b: np.ndarray, x0: np.ndarray, precondition, tol: float = REFINE_TOL,
-                         maxiter: int = CG_MAXITER) -> np.ndarray | None:
-    """:func:`preconditioned_cg` for a symmetric indefinite K (a single-precision LDL^T with
-    negative pivots the preconditioner): GMRES, unrestarted for ``maxiter`` iterations.
-
-    >>> import numpy as np, scipy.sparse as sp
-    >>> K = sp.csc_matrix(np.array([[4.0, 1.0], [1.0, -3.0]]))
-    >>> x = preconditioned_gmres(K, np.array([1.0, 2.0]), np.zeros(2), lambda r: r / np.array([4.0, -3.0]), tol=1e-12)
-    >>> np.allclose(K @ x, [1.0, 2.0], rtol=0, atol=1e-11)
-    True
-    """
-    bnorm = float(np.linalg.norm(b))
-    if not np.all(np.isfinite(x0)):
-        return None
-    M = spla.LinearOperator(K.shape, matvec=precondition, dtype=np.float64)
-    x, info = spla.gmres(K, b, x0=x0, rtol=tol, atol=0.0, M=M, restart=maxiter, maxiter=1)
-    ok = np.all(np.isfinite(x)) and float(np.linalg.norm(b - K @ x)) <= tol * bnorm
     return x if ok else None
 
 
