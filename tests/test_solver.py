@@ -63,6 +63,23 @@ def test_newton_converges_quadratically_on_ogden_compression():
     assert p[-1] > 1.8, (r, p)
 
 
+def _sparse_spd(n: int, seed: int):
+    """A random sparse SPD matrix (n, n), CSC: A A^T + 5 I with A 0.3 % full."""
+    import scipy.sparse as sp
+
+    A = sp.random(n, n, density=0.003, random_state=seed)
+    return (A @ A.T + 5.0 * sp.eye(n)).tocsc()
+
+
+def _pardiso_or_skip():
+    """footfe.solver.linalg, or the test skipped where PARDISO is not installed."""
+    from footfe.solver import linalg
+
+    if "pardiso" not in linalg.available_backends():
+        pytest.skip("pypardiso / MKL not installed")
+    return linalg
+
+
 def _cube(material=None, cells=2):
     nodes, tets = box_tets((1.0, 1.0, 1.0), (cells,) * 3)
     return nodes, tets, material or LinearElastic(100.0, 0.3)
@@ -157,14 +174,11 @@ def test_pardiso_ldlt_lu_and_their_failures():
     import scipy.sparse as sp
 
     from footfe.errors import LinearSolverError
-    from footfe.solver import linalg
 
-    if "pardiso" not in linalg.available_backends():
-        pytest.skip("pypardiso / MKL not installed")
+    linalg = _pardiso_or_skip()
     rng = np.random.default_rng(0)
     n = 2000
-    A = sp.random(n, n, density=0.003, random_state=2)
-    spd = (A @ A.T + 5.0 * sp.eye(n)).tocsc()
+    spd = _sparse_spd(n, 2)
     indefinite = (spd - 6.0 * sp.eye(n)).tocsc()
     unsym = (spd + sp.random(n, n, density=0.001, random_state=3)).tocsc()
     b = rng.normal(size=n)
@@ -634,16 +648,12 @@ def test_mixed_precision_cholesky_is_refined_to_its_tolerance_or_falls_back_to_d
     indefinite one in double, and the next one alone."""
     import scipy.sparse as sp
 
-    from footfe.solver import linalg
-
-    if "pardiso" not in linalg.available_backends():
-        pytest.skip("pypardiso / MKL not installed")
+    linalg = _pardiso_or_skip()
     rng = np.random.default_rng(4)
     n = 2000
-    A = sp.random(n, n, density=0.003, random_state=2)
     # a stiff part (bone, 7300) beside a soft one (tissue, 0.1) in one SPD matrix
     scale = sp.diags(np.where(np.arange(n) < n // 2, np.sqrt(7300.0), np.sqrt(0.1)))
-    K = (scale @ (A @ A.T + 5.0 * sp.eye(n)) @ scale).tocsc()
+    K = (scale @ _sparse_spd(n, 2) @ scale).tocsc()
     b1, b2 = rng.normal(size=n), rng.normal(size=n)
     ls = linalg.LinearSolver("pardiso")
     assert ls.precision == "mixed"
@@ -692,14 +702,10 @@ def test_mixed_precision_factor_keeps_its_analysis_while_the_pattern_only_grows_
     lumped factor (couplings far stiffer than their rows), past LUMP_LIMIT, and where entries went."""
     import scipy.sparse as sp
 
-    from footfe.solver import linalg
-
-    if "pardiso" not in linalg.available_backends():
-        pytest.skip("pypardiso / MKL not installed")
+    linalg = _pardiso_or_skip()
     rng = np.random.default_rng(5)
     n = 2000
-    A = sp.random(n, n, density=0.003, random_state=3)
-    K = (A @ A.T + 5.0 * sp.eye(n)).tocsc()
+    K = _sparse_spd(n, 3)
     b = rng.normal(size=n)
 
     def coupled(K, m, c):

@@ -825,8 +825,8 @@ class NodeToSurface:
 
         A sliding point's tangent has no stiffness along its slip, the one-sided derivative of
         Coulomb's law going on: the next Newton step moves it back as if nothing held it, past its
-        anchor, where stick holds it with k_t. On the standard push-off 800-3000 skin points did so
-        in most iterations, the friction's work along the step 4-50 x what the tangent predicted:
+        anchor, where stick holds it with k_t. On the standard push-off 380-2960 skin points did so
+        in most cut iterations, the pair's work along the step 4-80 x what its tangent predicted:
         the energy line search cut the steps to 0.35-0.55 and each iteration took off half the
         residual. The cut step leaves those points sliding forward, so the next tangent would be
         the same. The full step's status is the one a semi-smooth Newton method takes as the next

@@ -219,7 +219,7 @@ class _Pardiso:
         (``LUMP_LIMIT``) lie outside it. The preconditioned CG of :meth:`LinearSolver.solve` then
         iterates with A itself: a Newton iteration whose contact couplings grew by a few hundred
         entries (the push-off, in most of its iterations) costs a few CG iterations more instead
-        of PARDISO's analysis (0.8 s on the standard foot against 2.4 s for its factorisation)."""
+        of PARDISO's analysis (about 1.0 s on the standard foot against 2.2 s for its factorisation)."""
         if self._analysed is None:
             return None
         if self._map is None or self._map[0] != key:
@@ -365,8 +365,8 @@ class LinearSolver:
             except _PyPardisoError as exc:
                 if exc.value != -4:
                     raise _pardiso_failure(exc) from None
-            if x is not None or not solver.lumped:
-                break
+            if x is not None or not solver.lumped or solver.indefinite:
+                break  # (a lumped factor bounds K from above: K is indefinite if it is)
             self.lumping_failures += 1  # the lumped factor was too rough (or singular): the pattern itself
         self._reanalyse = bool(solver.lumped) and calls[0] > self._cg_unlumped + LUMP_CG_EXTRA
         if not solver.lumped:
