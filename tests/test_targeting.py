@@ -170,11 +170,11 @@ def test_a_grf_that_jumps_past_the_tolerance_band_is_still_landed_from_below():
     assert np.isclose(toy.grf(solver.reactions())[2], r.grf[2])
 
 
-def test_an_overshoot_whose_last_state_under_it_is_inside_the_tolerance_ends_there():
-    """The last increment under the target already inside the 10 % band (GRF 0.925, under the
-    monitor's 0.95 that ends a trial) and the next one past it (a jump of 0.3 once the GRF passes
-    0.94): the search goes back to that state and ends there, iterated on at its own load with the
-    facets it converged with, to a last increment's criteria."""
+def test_the_first_state_inside_the_tolerance_ends_the_trial_even_far_under_the_target():
+    """A GRF that would jump past the 10 % band once it passes 0.94 (by 0.3): the first increment
+    to land inside the band, under 0.94, ends the trial there, in one trial with no overshoot and
+    no going back, its last increment iterated on to a last increment's criteria (before session
+    27 a trial asked for half the tolerance, 0.95, so it loaded on, overshot, and went back)."""
 
     class Jumpy(_Toy):
         def grf(self, reactions):
@@ -186,10 +186,9 @@ def test_an_overshoot_whose_last_state_under_it_is_inside_the_tolerance_ends_the
     solver = NewtonSolver(toy.model, SolverOptions(), on_increment=recs.append)
     r = find_tmf(toy, solver, target=1.0, rel_tol=0.1, tmf0=1.0, log=msgs.append)
     assert r.converged, r.message
-    assert any("within the tolerance: solved there" in m for m in msgs), msgs
-    assert 0.9 <= r.grf[2] <= 0.94 and r.history[-1][1] == pytest.approx(r.grf[2])
-    settled = [x for x in recs if x.step == "tmf trial 1 settled"]
-    assert len(settled) == 1 and settled[0].converged and not settled[0].early
+    assert 0.9 <= r.grf[2] <= 0.94 and len(r.history) == 1
+    assert not any("over the target" in m for m in msgs), msgs
+    assert {x.step for x in recs} == {"tmf trial 1"} and recs[-1].converged and not recs[-1].early
     assert np.isclose(toy.grf(solver.reactions())[2], r.grf[2])
 
 

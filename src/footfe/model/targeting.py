@@ -137,8 +137,12 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
                 return StopAsIs()
             if checkpoint:
                 checkpoint(u, points[-1][0])
-            # there; once an overshoot has bracketed the target, anywhere inside the tolerance
-            if points[-1][1] >= target * (1 - (rel_tol if upper is not None else 0.5 * rel_tol)):
+            # there: anywhere inside the tolerance (the step's last increment is then iterated on to
+            # its criteria, and the state's GRF checked again below). Until session 27 a trial that
+            # had not overshot asked for half the tolerance: the fresh standard run landed at
+            # -0.85 % after 100 iterations, loaded on, and took 24 more (GRF 617.8 -> 616.6 ->
+            # 634.4 N, past the band, back, a second trial)
+            if points[-1][1] >= target * (1 - rel_tol):
                 return t
             back = (*points[-1], solver.saved_state(u))
             landing = _landing(points[-3:], target)
