@@ -644,8 +644,8 @@ def test_mixed_precision_cholesky_is_refined_to_its_tolerance_or_falls_back_to_d
     """PARDISO's single-precision Cholesky preconditioning CG in double: the solution (and a reused
     factorisation's) within REFINE_TOL of the right-hand side, as spsolve's to that accuracy; a
     matrix single precision cannot hold (2x2 blocks with eigenvalues 2e4 and 1e-6 to 1e-2: in
-    float32 the soft one is lost) is solved exactly in double, and the next factorisations stay double; an
-    indefinite one in double, and the next one alone."""
+    float32 the soft one is lost) is solved exactly in double, and the next factorisations stay
+    double; an indefinite one in double, and the next one alone."""
     import scipy.sparse as sp
 
     linalg = _pardiso_or_skip()

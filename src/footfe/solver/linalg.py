@@ -229,8 +229,9 @@ class _Pardiso:
             return None
         pos, rows, cols, dpos = m
         data = A.data[pos]
-        lump = np.abs(A.data[dpos]) if len(dpos) else np.zeros(0)
-        data += np.bincount(rows, weights=lump, minlength=len(data)) + np.bincount(cols, weights=lump, minlength=len(data))
+        lump = np.abs(A.data[dpos])
+        np.add.at(data, rows, lump)  # a few thousand entries: not two bincounts over all 5 M
+        np.add.at(data, cols, lump)
         self.lumped = len(dpos)
         return sp.csr_matrix((data, self._analysed[1], self._analysed[0]), shape=A.shape)
 
