@@ -161,9 +161,10 @@ class LoadingConfig(_Strict):
 class SolverConfig(_Strict):
     backend: Literal["auto", "pardiso", "cholmod", "superlu"] = "auto"
     precision: Literal["mixed", "double"] = Field("mixed", description=(
-        "PARDISO's Cholesky of the tangent: 'mixed' factorises in single precision and solves with "
+        "PARDISO's LDL^T of a symmetric tangent: 'mixed' factorises in single precision and solves with "
         "conjugate gradients in double, that factorisation the preconditioner, to 1e-6 of the right-hand "
-        "side (a double-precision factorisation where that fails); 'double' only double. A standard "
+        "side (a double-precision factorisation where that fails or the factor has negative pivots); "
+        "'double' only double. A standard "
         "push-off tangent (259k equations) refactorised and solved: 3.07 s against 4.19 s; a fresh standard "
         "run (session 26): 111 iterations at 7.3 s each, another 129 at 8.3 s (session 25's, in double: 8.8 s)"))
     technique: Literal["full newton", "quasi-newton"] = Field("full newton", description=(

@@ -8,7 +8,7 @@
   once per sparsity pattern and reused every Newton iteration. On the 26k-DOF contact tangent of
   benchmarks/bench_contact.py its Cholesky is about 2x CHOLMOD's and its LU costs about 1.5x its
   Cholesky. The symmetric factor is by default computed in single precision and used to
-  precondition a Krylov solver in double (``precision="mixed"``, see :class:`LinearSolver`).
+  precondition conjugate gradients in double (``precision="mixed"``, see :class:`LinearSolver`).
 - CHOLMOD (SuiteSparse, via scikit-sparse) for symmetric positive-definite tangents, and GMRES
   preconditioned with it for unsymmetric ones;
 - SciPy's SuperLU otherwise.
