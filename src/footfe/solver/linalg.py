@@ -28,6 +28,7 @@ True
 
 from __future__ import annotations
 
+import ctypes
 import warnings
 
 import numpy as np
@@ -160,6 +161,7 @@ class _Pardiso:
         self.analyses = 0
         self.lumped = 0  # entries of the last factorised matrix lumped onto the diagonal
         self._upper: tuple | None = None  # (pattern key of K, kept entries, indices, indptr)
+        self._index: tuple | None = None  # (pattern key, 1-based int32 indptr and indices) of the last call
 
     def upper(self, K: sp.csr_matrix) -> sp.csr_matrix:
         """Upper triangle of K, its selection computed once per pattern (scipy's triu costs 20 ms
@@ -197,13 +199,13 @@ class _Pardiso:
         if key != self.key:
             self.release()
             self.solver.set_phase(11)  # ordering and symbolic factorisation
-            self.solver._call_pardiso(A, b.astype(self.dtype))
+            self._call(A, b.astype(self.dtype), key)
             self.key = key
             self.analyses += 1
             self._analysed = (A.indptr.copy(), A.indices.copy())
             self._map = None
         self.solver.set_phase(22)
-        self.solver._call_pardiso(A, b.astype(self.dtype))
+        self._call(A, b.astype(self.dtype), key)
         self.factored = A
         return self.resolve(b)
 
@@ -238,12 +240,37 @@ class _Pardiso:
     def resolve(self, b: np.ndarray) -> np.ndarray:
         """Solve with the last factorisation (phase 33 only)."""
         self.solver.set_phase(33)
-        return self.solver._call_pardiso(self.factored, np.asarray(b, self.dtype)).astype(np.float64)
+        return self._call(self.factored, np.asarray(b, self.dtype), self.key).astype(np.float64)
+
+    def _call(self, A: sp.csr_matrix, b: np.ndarray, key: tuple) -> np.ndarray:
+        """pypardiso's ``_call_pardiso`` with A's index arrays converted to MKL's 1-based int32 once
+        per pattern (``key``, :func:`_pattern_key`'s, as the analysis): pypardiso converts both on
+        every call, 10 ms on the standard foot's 5.2 M entries against 54 ms for a
+        single-precision back-substitution, of which a Newton iteration's conjugate gradients
+        make 5-20."""
+        c = self._index
+        if c is None or c[0] != key:
+            c = self._index = (key, (A.indptr + 1).astype(np.int32), (A.indices + 1).astype(np.int32))
+        s = self.solver
+        x = np.zeros_like(b)
+        error = ctypes.c_int32(0)
+        i32, real = ctypes.POINTER(ctypes.c_int32), ctypes.POINTER(ctypes.c_double)
+        s._mkl_pardiso(s.pt.ctypes.data_as(ctypes.POINTER(s._pt_type[0])), ctypes.byref(ctypes.c_int32(1)),
+                       ctypes.byref(ctypes.c_int32(1)), ctypes.byref(ctypes.c_int32(s.mtype)),
+                       ctypes.byref(ctypes.c_int32(s.phase)), ctypes.byref(ctypes.c_int32(A.shape[0])),
+                       A.data.ctypes.data_as(real), c[1].ctypes.data_as(i32), c[2].ctypes.data_as(i32),
+                       s.perm.ctypes.data_as(i32), ctypes.byref(ctypes.c_int32(1 if b.ndim == 1 else b.shape[1])),
+                       s.iparm.ctypes.data_as(i32), ctypes.byref(ctypes.c_int32(s.msglvl)),
+                       b.ctypes.data_as(real), x.ctypes.data_as(real), ctypes.byref(error))
+        if error.value != 0:
+            raise _PyPardisoError(error.value)
+        return x
 
     def release(self) -> None:
         if self.key is not None:
             self.solver.set_phase(-1)  # frees MKL's memory for this matrix
             self.solver._call_pardiso(sp.identity(1, format="csr"), np.zeros(1))
+            self._index = None
             self.key = None
             self.factored = None
             self._analysed = self._map = None
