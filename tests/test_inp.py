@@ -159,7 +159,7 @@ def test_solution_technique_is_read_per_step_written_for_abaqus_and_solved_with(
     assert qn.steps[0].technique == "quasi-newton" and qn.steps[0].reform_kernel is None
     counts = []
     real = linalg.LinearSolver.solve
-    monkeypatch.setattr(linalg.LinearSolver, "solve", lambda self, K, b, symmetric=True: (counts.append(1), real(self, K, b, symmetric))[1])
+    monkeypatch.setattr(linalg.LinearSolver, "solve", lambda self, K, b, symmetric=True, **kw: (counts.append(1), real(self, K, b, symmetric, **kw))[1])
     recs = []
     sol = solve(qn, on_increment=recs.append)
     n_qn = len(counts)

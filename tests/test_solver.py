@@ -641,11 +641,11 @@ def test_linear_solver_resolve_reuses_the_last_factorisation_of_every_backend():
 
 
 def test_mixed_precision_cholesky_is_refined_to_its_tolerance_or_falls_back_to_double():
-    """PARDISO's single-precision Cholesky preconditioning CG in double: the solution (and a reused
-    factorisation's) within REFINE_TOL of the right-hand side, as spsolve's to that accuracy; a
-    matrix single precision cannot hold (2x2 blocks with eigenvalues 2e4 and 1e-6 to 1e-2: in
-    float32 the soft one is lost) is solved exactly in double, and the next factorisations stay
-    double; an indefinite one in double, and the next one alone."""
+    """PARDISO's single-precision LDL^T preconditioning CG in double: the solution (and a reused
+    factorisation's) within REFINE_TOL of the right-hand side (or the ``rtol`` asked for), as
+    spsolve's to that accuracy; a matrix single precision cannot hold (2x2 blocks with eigenvalues
+    2e4 and 1e-6 to 1e-2: in float32 the soft one is lost) is solved exactly in double, and the
+    next factorisations stay double; an indefinite one in double, and the next one alone."""
     import scipy.sparse as sp
 
     linalg = _pardiso_or_skip()
@@ -665,7 +665,14 @@ def test_mixed_precision_cholesky_is_refined_to_its_tolerance_or_falls_back_to_d
     assert np.linalg.norm(K @ ls.resolve(b2) - b2) <= linalg.REFINE_TOL * np.linalg.norm(b2)
     # without CG the single-precision solution is well outside that tolerance
     single = ls._pardiso[-2, True]
-    assert np.linalg.norm(K @ single.resolve(b1) - b1) > 10 * linalg.REFINE_TOL * np.linalg.norm(b1)
+    r_single = np.linalg.norm(K @ single.resolve(b1) - b1) / np.linalg.norm(b1)
+    assert r_single > 10 * linalg.REFINE_TOL
+    # a looser forcing term (Newton's linear_rtol) is met by the single-precision solution itself:
+    # no CG iteration, that solution returned; a tighter one is met by CG
+    for rtol in (2 * r_single, 1e-9):
+        y = linalg.LinearSolver("pardiso").solve(K, b1, rtol=rtol)
+        r = np.linalg.norm(K @ y - b1) / np.linalg.norm(b1)
+        assert r <= rtol and (r > 0.4 * r_single if rtol > r_single else True), (rtol, r, r_single)
 
     # 2x2 blocks of two stiff DOFs (1e4) whose difference is held by 1e-6 to 1e-2 (a bone on soft
     # tissue): float32 keeps a - c to 1e-3, so the soft pivots are garbled or lost, by factors
@@ -762,9 +769,9 @@ def test_quasi_newton_reaches_the_full_newton_solution_with_fewer_factorisations
     factorisations = {"n": 0}
     real_solve = linalg.LinearSolver.solve
 
-    def counting(self, K, b, symmetric=True):
+    def counting(self, K, b, symmetric=True, **kw):
         factorisations["n"] += 1
-        return real_solve(self, K, b, symmetric)
+        return real_solve(self, K, b, symmetric, **kw)
 
     monkeypatch.setattr(linalg.LinearSolver, "solve", counting)
     out = {}

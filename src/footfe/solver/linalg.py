@@ -339,14 +339,17 @@ class LinearSolver:
             raise LinearSolverError("the reused factorisation returned non-finite values")
         return x
 
-    def solve(self, K: sp.spmatrix, b: np.ndarray, symmetric: bool = True) -> np.ndarray:
+    def solve(self, K: sp.spmatrix, b: np.ndarray, symmetric: bool = True, rtol: float = REFINE_TOL) -> np.ndarray:
+        """x with K x = b. ``rtol``: the relative residual ||b - K x|| / ||b|| a mixed-precision
+        solve iterates to (a factorisation in double is exact to rounding whatever it is); Newton's
+        iterations pass their forcing term (SolverOptions.linear_rtol)."""
         K = sp.csc_matrix(K)
         self._resolve = None
         if K.shape[0] == 0:
             self._resolve = np.zeros_like
             return np.zeros_like(b)
         if self.backend == "pardiso" or (self.backend == "auto" and _PyPardisoSolver is not None):
-            return self._pardiso_solve(K, b, symmetric)
+            return self._pardiso_solve(K, b, symmetric, rtol=rtol)
         if not symmetric and self.backend in ("auto", "cholmod") and _cholmod is not None:
             x = self._preconditioned_gmres(K, b)
             if x is not None:
@@ -374,7 +377,8 @@ class LinearSolver:
             self._pardiso[key] = _Pardiso(mtype, single)
         return self._pardiso[key]
 
-    def _mixed_solve(self, K: sp.csc_matrix, Kr: sp.csr_matrix, b: np.ndarray) -> np.ndarray | None:
+    def _mixed_solve(self, K: sp.csc_matrix, Kr: sp.csr_matrix, b: np.ndarray,
+                     rtol: float = REFINE_TOL) -> np.ndarray | None:
         """Single-precision LDL^T preconditioning CG in double; None where it fails or the factor
         has negative pivots (then double: on the standard push-off every single-precision factor
         of an indefinite tangent, 6 in a run, left GMRES short of REFINE_TOL after CG_MAXITER)."""
@@ -389,7 +393,7 @@ class LinearSolver:
         for fresh in (self._reanalyse, True):
             try:
                 x0 = solver(Kr, b, fresh_analysis=fresh)
-                x = None if solver.indefinite else preconditioned_cg(K, b, x0, precondition)
+                x = None if solver.indefinite else preconditioned_cg(K, b, x0, precondition, tol=rtol)
             except _PyPardisoError as exc:
                 if exc.value != -4:
                     raise _pardiso_failure(exc) from None
@@ -410,7 +414,8 @@ class LinearSolver:
         self._resolve = resolve
         return x
 
-    def _pardiso_solve(self, K: sp.csc_matrix, b: np.ndarray, symmetric: bool, mixed: bool = True) -> np.ndarray:
+    def _pardiso_solve(self, K: sp.csc_matrix, b: np.ndarray, symmetric: bool, mixed: bool = True,
+                       rtol: float = REFINE_TOL) -> np.ndarray:
         """LDL^T (Bunch-Kaufman) for a symmetric tangent (mixed precision first, see the class); LU
         with pivoting when it is unsymmetric, or where LDL^T's perturbed pivots (a numerically
         singular tangent) left a solution that does not satisfy the system."""
@@ -418,7 +423,7 @@ class LinearSolver:
         single_failed = False
         if symmetric and mixed and self.precision == "mixed":
             if self._double_left == 0:
-                x = self._mixed_solve(K, Kr, b)
+                x = self._mixed_solve(K, Kr, b, rtol)
                 if x is not None:
                     return x
                 single_failed = True

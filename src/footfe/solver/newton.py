@@ -113,7 +113,14 @@ class SolverOptions:
     stall_fraction: float = 0.1
     status_refusals: int = 3  # converged iterates contact points opening or closing may refuse per increment
     backend: str = "auto"
-    precision: str = "mixed"  # footfe.solver.linalg.LinearSolver's: a single-precision Cholesky preconditioning CG in double
+    precision: str = "mixed"  # footfe.solver.linalg.LinearSolver's: a single-precision LDL^T preconditioning CG in double
+    # the inexact-Newton forcing term: a mixed-precision solve of K delta = R stops at
+    # ||R - K delta|| <= linear_rtol ||R|| (Dembo, Eisenstat & Steihaug 1982). The next residual is
+    # then that plus the step's quadratic part, and the convergence tests see the exact residual,
+    # so a forcing term under the largest reduction one iteration needs (the push-off's: 3-70 x)
+    # leaves the iterates as an exact solve's; 1e-6 cost the standard push-off ~14 CG iterations a
+    # solve (a single-precision back-substitution and a product with K each, ~70 ms)
+    linear_rtol: float = 1e-4
     n_threads: int | None = None
     check_constraints: bool = True
     # ABAQUS's *STATIC, STABILIZE, for the first increment only: a spring of stiffness
@@ -775,7 +782,8 @@ def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt,
                 f_int, K = system(u, tangent=True)
                 updates.clear()
             fresh = it == 1 or reform or not qn  # this iteration's direction comes from a new tangent
-            delta = lin.solve(part.K_ff(K), rhs, symmetric=K[2]) if fresh else _bfgs_direction(lin, updates, rhs)
+            delta = (lin.solve(part.K_ff(K), rhs, symmetric=K[2], rtol=opt.linear_rtol) if fresh
+                     else _bfgs_direction(lin, updates, rhs))
         except LinearSolverError as exc:
             rec.reason = str(exc)
             return u_conv, False, None
