@@ -211,9 +211,15 @@ class SolverConfig(_Strict):
         "iteration after a converged increment sent the coarse foot's navicular 37 mm (tissue 114 mm), "
         "inverting tissue at any increment size: the toe-flexors-off case stalled at 1.07 kN of TMF on one "
         "mesh (session 18); limited to 2 mm it converged there with no cutback"))
-    easy_iterations: int = Field(12, ge=1, description="increments converging in at most this many iterations (growth_after in a row) grow x1.5")
+    easy_iterations: int = Field(12, ge=1, description=(
+        "increments converging in at most this many iterations (growth_after in a row) grow by `growth`"))
+    growth: float = Field(2.0, gt=1.0, le=4.0, description=(
+        "factor an increment grows by after growth_after easy ones (ABAQUS: 1.5). 2.0 (session 28): the "
+        "standard baseline reached the 550 N increments (1.5 kN of TMF) after 49 Newton iterations instead of "
+        "62-65 and the target after 89 instead of 106-109 (one mesh, three runs; an increment's iterations "
+        "barely depend on its size there, 5-8 from 60 to 550 N); coarse, one mesh: 65 against 63-64"))
     growth_after: int = Field(1, ge=1, description=(
-        "easy increments in a row before the next one grows x1.5 (ABAQUS: 2). 1 (session 25): coarse baseline, "
+        "easy increments in a row before the next one grows by `growth` (ABAQUS: 2). 1 (session 25): coarse baseline, "
         "one mesh, 63 Newton iterations instead of 67, TMF within 0.5 %, MTH5's peak 294.1 against 296.4 kPa; "
         "standard (with its increments capped at 550 N): 85 iterations to 1877 N of TMF where 2 took about 94, "
         "and with the longer pad too 153 to the target against 166 on the same mesh"))
