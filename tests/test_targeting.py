@@ -170,6 +170,24 @@ def test_a_grf_that_jumps_past_the_tolerance_band_is_still_landed_from_below():
     assert np.isclose(toy.grf(solver.reactions())[2], r.grf[2])
 
 
+def test_the_last_checkpoint_is_the_state_iterated_on_after_an_early_accepted_landing():
+    """The force criterion accepts a trial's intermediate increments early; the one the monitor
+    ends the trial on is then iterated on to a step's last criteria (an increment of no load,
+    after the monitor's last call). The last checkpoint, a resume's start, is that final state."""
+    toy = _Toy(initial_increment=0.05)
+    recs = []
+    # a strict residual test and a 10 % band: the increment entering the band was meant to be an
+    # intermediate one, so the force criterion took it early
+    opts = SolverOptions(residual_tol=1e-12, force_norm_tol=1e-3, force_norm_after=1)
+    solver = NewtonSolver(toy.model, opts, on_increment=recs.append)
+    saved = []
+    r = find_tmf(toy, solver, target=1.0, rel_tol=0.1, tmf0=0.5, checkpoint=lambda u, t: saved.append((u.copy(), t)))
+    assert r.converged, r.message
+    assert recs[-1].dt == 0.0 and recs[-1].converged  # the landed increment was iterated on
+    assert np.array_equal(saved[-1][0], solver.u) and saved[-1][1] == pytest.approx(r.tmf, rel=1e-12)
+    assert not np.array_equal(saved[-2][0], solver.u)  # the monitored state was not yet the final one
+
+
 def test_the_first_state_inside_the_tolerance_ends_the_trial_even_far_under_the_target():
     """A GRF that would jump past the 10 % band once it passes 0.94 (by 0.3): the first increment
     to land inside the band, under 0.94, ends the trial there, in one trial with no overshoot and

@@ -123,8 +123,11 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
                 inc, initial=float(np.clip(first, inc.initial * guess, min(top, guess * inc.period))), maximum=top,
                 minimum=min(inc.minimum, inc.minimum * guess)))
 
-        def monitor(t, rf, u, start=start, end=end, T=step.incrementation.period, loading=loading):
+        monitored = [None]  # the state of the monitor's last call
+
+        def monitor(t, rf, u, start=start, end=end, T=step.incrementation.period, loading=loading, monitored=monitored):
             nonlocal back, overshot
+            monitored[0] = u.copy()
             points.append((start + (end - start) * t / T, float(fm.grf(rf)[2])))
             if progress:
                 progress(solver.history[-1], *points[-1])
@@ -168,6 +171,11 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
                                    f"TMF trial {k} ({end:.1f} N) did not converge: {summ.message}; the state kept is its "
                                    f"last converged increment, TMF {reached:.1f} N (vertical GRF {grf[2]:.1f} N)")
         reached = start + (end - start) * summ.time_reached / step.incrementation.period
+        if checkpoint and not overshot and summ.converged and not np.array_equal(monitored[0], solver.u):
+            # the state the step ended on: an increment the force criterion took early is iterated
+            # on after the monitor's last call (NewtonSolver.run_step), and a resume starts from
+            # the state the run reported (the coarse push-off's, 0.05 mm from its last monitored one)
+            checkpoint(solver.u, reached)
         if overshot:
             # go back to the last converged increment under the target and load again from there,
             # to a TMF inside the bracket: the state kept is then one of monotonic loading, as the
