@@ -216,8 +216,9 @@ class SolverConfig(_Strict):
     growth: float = Field(2.0, gt=1.0, le=4.0, description=(
         "factor an increment grows by after growth_after easy ones (ABAQUS: 1.5). 2.0 (session 28): the "
         "standard baseline reached the 550 N increments (1.5 kN of TMF) after 49 Newton iterations instead of "
-        "62-65 and the target after 89 instead of 106-109 (one mesh, three runs; an increment's iterations "
-        "barely depend on its size there, 5-8 from 60 to 550 N); coarse, one mesh: 65 against 63-64"))
+        "62-65 and the target after 89 instead of 106 on one mesh, 103 on a fresh one (an increment's "
+        "iterations barely depend on its size there, 5-8 from 60 to 550 N); coarse, whose first increment is "
+        "238 N already: 65-68 against 63-64, landing after an overshoot"))
     growth_after: int = Field(1, ge=1, description=(
         "easy increments in a row before the next one grows by `growth` (ABAQUS: 2). 1 (session 25): coarse baseline, "
         "one mesh, 63 Newton iterations instead of 67, TMF within 0.5 %, MTH5's peak 294.1 against 296.4 kPa; "

@@ -118,8 +118,9 @@ class SolverOptions:
     # ||R - K delta|| <= linear_rtol ||R|| (Dembo, Eisenstat & Steihaug 1982). The next residual is
     # then that plus the step's quadratic part, and the convergence tests see the exact residual,
     # so a forcing term under the largest reduction one iteration needs (the push-off's: 3-70 x)
-    # leaves the iterates as an exact solve's; 1e-6 cost the standard push-off ~14 CG iterations a
-    # solve (a single-precision back-substitution and a product with K each, ~70 ms)
+    # leaves the iterates as an exact solve's. 1e-6 cost the standard push-off about 1 s of CG a
+    # solve (some 14 iterations of a single-precision back-substitution and a product with K);
+    # coarse, one mesh: CG 5.3 s against 8.3 s a case, the same 63 iterations (session 28)
     linear_rtol: float = 1e-4
     n_threads: int | None = None
     check_constraints: bool = True
