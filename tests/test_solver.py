@@ -687,13 +687,21 @@ def test_mixed_precision_cholesky_is_refined_to_its_tolerance_or_falls_back_to_d
         assert ls.last_backend == "pardiso"
     ls.solve(K, b1)
     assert ls.last_backend == "pardiso-mixed"
-    # an indefinite matrix (negative pivots in single and double precision): solved by the
-    # double-precision LDL^T, the next factorisation double too, then mixed again, with no
-    # mixed-precision failure counted
+    # an indefinite matrix (negative pivots in single and double precision): its single-precision
+    # factor preconditions CG to REFINE_TOL like a definite one's
     indefinite = (K - 1e6 * sp.eye(n)).tocsc()
     x = ls.solve(indefinite, b1)
+    assert ls.last_backend == "pardiso-mixed" and ls._pardiso[-2, True].indefinite and ls.mixed_failures == 1
+    assert np.linalg.norm(indefinite @ x - b1) <= linalg.REFINE_TOL * np.linalg.norm(b1)
+    assert np.linalg.norm(x - sp.linalg.spsolve(indefinite, b1)) <= 1e-4 * np.linalg.norm(x)
+    # one whose soft negative eigenvalues float32 loses (the blocks' a - c, -c for c 1e-6 to 1e-2):
+    # solved by the double-precision LDL^T, the next factorisation double too, then mixed again,
+    # with no mixed-precision failure counted
+    bad_indefinite = sp.block_diag([np.array([[a, a + ci], [a + ci, a]]) for ci in c], format="csc")
+    x = ls.solve(bad_indefinite, b1)
     assert ls.last_backend == "pardiso" and ls.mixed_failures == 1 and ls._pardiso[-2, False].indefinite
-    assert np.allclose(x, sp.linalg.spsolve(indefinite, b1), rtol=1e-6, atol=0)
+    exact = sp.linalg.spsolve(bad_indefinite, b1)  # (condition number 2e10: norm-wise to 1e-5)
+    assert np.linalg.norm(x - exact) <= 1e-5 * np.linalg.norm(exact)
     ls.solve(K, b1)
     assert ls.last_backend == "pardiso" and not ls._pardiso[-2, False].indefinite
     ls.solve(K, b1)

@@ -289,10 +289,11 @@ class LinearSolver:
     single precision and solves with conjugate gradients in double, that factorisation the
     preconditioner (:func:`preconditioned_cg`), to ``REFINE_TOL``. Where that fails (CG not
     converging in ``CG_MAXITER``) the same system is factorised in double, and the next
-    ``DOUBLE_AFTER_FAILURE`` factorisations stay double; where the single-precision factor has
-    negative pivots, too, unless the tangent is indefinite in double as well, when the next one
-    alone is. A factorisation whose pattern grew a little since its analysis keeps that analysis
-    (:meth:`_Pardiso._on_analysed_pattern`). 'double': double precision only.
+    ``DOUBLE_AFTER_FAILURE`` factorisations stay double, or the next one alone where the tangent
+    is indefinite in double as well. A single-precision factor with negative pivots preconditions
+    CG like any other (:meth:`_mixed_solve`). A factorisation whose pattern grew a little since
+    its analysis keeps that analysis (:meth:`_Pardiso._on_analysed_pattern`). 'double': double
+    precision only.
     Measured on standard push-off tangents (259,326 equations, 132 M entries in L in double):
     the single-precision solution's relative residual 2e-4 to 8e-4 before the first increment's
     release (1-2 CG iterations), 1e-3 to 0.19 after it (5-7); the released tangent refactorised
@@ -379,9 +380,14 @@ class LinearSolver:
 
     def _mixed_solve(self, K: sp.csc_matrix, Kr: sp.csr_matrix, b: np.ndarray,
                      rtol: float = REFINE_TOL) -> np.ndarray | None:
-        """Single-precision LDL^T preconditioning CG in double; None where it fails or the factor
-        has negative pivots (then double: on the standard push-off every single-precision factor
-        of an indefinite tangent, 6 in a run, left GMRES short of REFINE_TOL after CG_MAXITER)."""
+        """Single-precision LDL^T preconditioning CG in double; None where CG fails (then double).
+        A factor with negative pivots preconditions CG too: CG runs on M^-1 K, whose eigenvalues
+        lie near 1 while the single-precision M is close to K, whatever K's inertia (on a coarse
+        push-off tangent with one negative eigenvalue, -2.77 N/mm, CG from the single-precision
+        solution, 8.5e-3, reached 5e-5 in one iteration and 1e-10 in five), and where M is not,
+        the solution is checked against the system like any other. Before session 29 such a
+        factor went straight to double: 16 of a standard run's 119 factorisations, 7.4 s each
+        against 3-4 s in single."""
         solver = self._handle(-2, single=True)
         x = None
         calls = [0]
@@ -393,7 +399,7 @@ class LinearSolver:
         for fresh in (self._reanalyse, True):
             try:
                 x0 = solver(Kr, b, fresh_analysis=fresh)
-                x = None if solver.indefinite else preconditioned_cg(K, b, x0, precondition, tol=rtol)
+                x = preconditioned_cg(K, b, x0, precondition, tol=rtol)
             except _PyPardisoError as exc:
                 if exc.value != -4:
                     raise _pardiso_failure(exc) from None
@@ -442,9 +448,10 @@ class LinearSolver:
                     _check_solution(K, x, b, "PARDISO")
                 except LinearSolverError:
                     continue
-                if solver.indefinite:
-                    # indefinite in double too: so is the next tangent, as a rule (the standard
-                    # push-off's came in runs of 1-10), and its single-precision attempt would be lost
+                if single_failed and solver.indefinite:
+                    # CG could not use the single-precision factor of a tangent indefinite in
+                    # double too: as a rule, nor the next one's (the standard push-off's
+                    # indefinite tangents came in runs of 1-10)
                     self._double_left = max(self._double_left, 1)
                 elif single_failed:
                     # double precision held what single did not: the next few stay double
