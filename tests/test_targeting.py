@@ -170,6 +170,29 @@ def test_a_grf_that_jumps_past_the_tolerance_band_is_still_landed_from_below():
     assert np.isclose(toy.grf(solver.reactions())[2], r.grf[2])
 
 
+def test_a_grf_that_jumps_across_the_whole_band_fails_saying_where_and_keeps_the_state_under_it():
+    """A GRF that jumps from under the band to over it (0.92 -> 1.12 with 0.95-1.05 the band), as a
+    talar ridge snapping past the plafond's rim made a push-off's (606 -> 637 N within 0.2 N of TMF,
+    target 623.1 +- 6.2 N): every trial overshoots. The search fails after its trials, keeping the
+    converged state under the jump, and says so with that state's GRF (it said 'last 0.0 N')."""
+
+    class Snap(_Toy):
+        def grf(self, reactions):
+            g = super().grf(reactions)
+            return g + np.array([0.0, 0.0, 0.2]) * (g[2] > 0.92)
+
+    toy = Snap(initial_increment=0.05)
+    solver = NewtonSolver(toy.model, SolverOptions())
+    r = find_tmf(toy, solver, target=1.0, rel_tol=0.05, tmf0=1.0, max_trials=4)
+    assert not r.converged
+    kept = toy.grf(solver.reactions())[2]
+    assert 0.85 < kept <= 0.92 and np.isclose(r.grf[2], kept)
+    m = re.search(r"the state kept: TMF ([\d.]+) N, vertical GRF ([\d.]+) N; at TMF ([\d.]+) N it is ([\d.]+) N", r.message)
+    assert m, r.message
+    assert float(m.group(2)) == pytest.approx(kept, abs=0.05) and float(m.group(4)) > 1.05
+    assert "snap-through" in r.message
+
+
 def test_the_last_checkpoint_is_the_state_iterated_on_after_an_early_accepted_landing():
     """The force criterion accepts a trial's intermediate increments early; the one the monitor
     ends the trial on is then iterated on to a step's last criteria (an increment of no load,

@@ -250,8 +250,16 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
         # is not, but GRF / TMF changes by at most ~10 % over the foot's range (0.128 -> 0.118 from
         # 1.2 to 4.9 kN on the coarse phantom), so the secant may reach far
         tmf = float(np.clip(nxt, 0.25 * t1, 6.0 * t1))
-    return TargetingResult(hist[-1][0], grf, False, hist[1:],
-                           f"GRF target not reached within {max_trials} trials (last {grf[2]:.1f} N)")
+    # the state kept is the last converged one (after an overshoot, the one gone back to): its
+    # GRF, not the last trial's start (an overshooting last trial left the zeros it began with)
+    grf = fm.grf(solver.reactions())
+    t, g = hist[-1][0], float(grf[2])
+    msg = f"GRF target not reached within {max_trials} trials (the state kept: TMF {t:.5g} N, vertical GRF {g:.5g} N"
+    if upper is not None and upper[0] > t > 0 and g > 0 and (upper[1] - g) / (upper[0] - t) > 5.0 * g / t:
+        # the GRF rises far faster across the last bracket than GRF / TMF (the push-off: ~0.12)
+        msg += (f"; at TMF {upper[0]:.5g} N it is {upper[1]:.5g} N: the GRF jumps across the tolerance band there "
+                "(a snap-through, e.g. a contact passing a rim), and no TMF lands in it")
+    return TargetingResult(hist[-1][0], grf, False, hist[1:], msg + ")")
 
 
 def _settle(fm, solver, tmf, muscle_scale, augment, n, log, progress, checkpoint, overlap_excess=None) -> tuple[int, str | None]:
