@@ -572,7 +572,8 @@ def _pardiso_failure(exc) -> LinearSolverError:
 
 def preconditioned_cg(K: sp.spmatrix, b: np.ndarray, x0: np.ndarray, precondition, tol: float = REFINE_TOL,
                       maxiter: int = CG_MAXITER) -> np.ndarray | None:
-    """x with ||b - K x|| <= tol ||b|| for symmetric positive-definite K, by conjugate gradients
+    """x with ||b - K x|| <= tol ||b|| for symmetric positive-definite K (or an indefinite K whose
+    preconditioner is close to it, see LinearSolver._mixed_solve), by conjugate gradients
     (SciPy's) from ``x0``, ``precondition`` (r -> ~K^-1 r: a single-precision factor) the
     preconditioner; None if CG does not get there in ``maxiter`` iterations. With an accurate
     preconditioner this is mixed-precision iterative refinement that a few ill-conditioned modes
