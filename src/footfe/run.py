@@ -44,7 +44,6 @@ class RunError(FootFEError, RuntimeError):
     """The run cannot start or continue (output folder in use, missing mesh on resume, ...)."""
 
 
-PAD_SIZE = {"coarse": 4.0, "standard": 2.0}  # in-plane pad element size, mm
 #: first increment of a TMF trial (fraction of the step to its guess) when the config leaves it null:
 #: the standard model's stabilised first increment fails at 0.2 (33 iterations, ~8 min), the
 #: coarse one converges at 0.2 in 24-29 (and saves 15 % of a case's iterations against 0.05)
@@ -149,7 +148,7 @@ def prepare_meshes(cfg: Config, out: Path, log: Callable[[str], None]):
     from footfe.anatomy.landmarks import find_landmarks
     from footfe.mesh.pipeline import load_labelled_volume
     from footfe.mesh.quality import quality_report, report_json
-    from footfe.mesh.tetmesh import TetMesh, mesh_volume
+    from footfe.mesh.tetmesh import PRESETS, TetMesh, mesh_volume
     from footfe.model.build import forefoot_pad, pose_foot
 
     mdir = out / "mesh"
@@ -168,7 +167,7 @@ def prepare_meshes(cfg: Config, out: Path, log: Callable[[str], None]):
     log(f"pose: heel raised by {pose['rotation_deg']:.2f} deg about the MTP axis: metatarsal 2 "
         f"{pose['mt2_before_deg']:.1f} -> {pose['mt2_after_deg']:.1f} deg; toes turned {pose['toe_rotation_deg']:.2f} deg "
         f"about their heads: MTP 2 extended {pose['mtp2_extension_before_deg']:.1f} -> {pose['mtp2_extension_deg']:.1f} deg")
-    pad = (forefoot_pad(foot, find_landmarks(foot), cfg.pad.thickness, PAD_SIZE[cfg.resolution], behind=cfg.pad.behind_mth)
+    pad = (forefoot_pad(foot, find_landmarks(foot), cfg.pad.thickness, PRESETS[cfg.resolution].pad, behind=cfg.pad.behind_mth)
            if cfg.pad.enabled else None)
     mdir.mkdir(parents=True, exist_ok=True)
     foot.info.update({"pose": pose, "source": notes})

@@ -69,15 +69,17 @@ class MeshPreset:
     label_sigma: float = 0.4
     plantar: float | None = None       # max circumradius in the forefoot plantar pad (None: = soft)
     plantar_height: float = 22.0       # height of that pad region above the lowest skin point
-    pad: float = 3.0                   # in-plane element edge of the foam pad (footfe.mesh.pad)
+    #: in-plane element edge of the foam pad (footfe.mesh.pad), for `footfe mesh` and `footfe run`
+    #: alike (the run's forefoot pad: 4 mm at coarse; at standard 2 mm, 3 mm measured no faster)
+    pad: float = 3.0
 
 
 PRESETS: dict[str, MeshPreset] = {
     "coarse": MeshPreset("coarse", bone=7.0, soft=14.0, achilles=8.0, facet_size=6.0, facet_distance=0.45,
-                         min_facet_angle=20.0, plantar=7.0, pad=6.0),
+                         min_facet_angle=20.0, plantar=7.0, pad=4.0),
     # sizes chosen for the thesis's counts (about 160k bone + 240k soft-tissue tets) on the phantom
     "standard": MeshPreset("standard", bone=2.2, soft=3.2, achilles=3.6, facet_size=1.85,
-                           facet_distance=0.21, plantar=2.2, pad=3.0),
+                           facet_distance=0.21, plantar=2.2, pad=2.0),
 }
 
 
