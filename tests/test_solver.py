@@ -694,7 +694,7 @@ def test_mixed_precision_cholesky_is_refined_to_its_tolerance_or_falls_back_to_d
     assert ls.last_backend == "pardiso-mixed" and ls._pardiso[-2, True].indefinite and ls.mixed_failures == 1
     assert np.linalg.norm(indefinite @ x - b1) <= linalg.REFINE_TOL * np.linalg.norm(b1)
     assert np.linalg.norm(x - sp.linalg.spsolve(indefinite, b1)) <= 1e-4 * np.linalg.norm(x)
-    # one whose soft negative eigenvalues float32 loses (the blocks' a - c, -c for c 1e-6 to 1e-2):
+    # one whose soft negative eigenvalues float32 loses (each block's are 2a + c and -c, c 1e-6 to 1e-2):
     # solved by the double-precision LDL^T, the next factorisation double too, then mixed again,
     # with no mixed-precision failure counted
     bad_indefinite = sp.block_diag([np.array([[a, a + ci], [a + ci, a]]) for ci in c], format="csc")
