@@ -151,18 +151,25 @@ def test_an_overshooting_increment_is_undone_and_the_target_reached_by_loading_o
     assert np.allclose(ref.u, solver.u, rtol=0, atol=1e-4 * np.abs(ref.u).max())
 
 
+@dataclass
+class _Jumping(_Toy):
+    """The toy whose vertical GRF jumps by ``by`` once it exceeds ``above`` (a snap-through)."""
+
+    above: float = 0.97
+    by: float = 0.2
+
+    def grf(self, reactions):
+        g = super().grf(reactions)
+        return g + np.array([0.0, 0.0, self.by]) * (g[2] > self.above)
+
+
 def test_a_grf_that_jumps_past_the_tolerance_band_is_still_landed_from_below():
     """A GRF that jumps by 0.2 (four times the 5 % tolerance) once the state passes a threshold,
     as a contact renewal made a two-pass push-off's jump by 23 N at the same TMF: the increment
     that jumps past the band is undone, and the search loads on from below, accepting anywhere
     inside the band once the overshoot has bracketed it (measured: GRF 0.958 after 2 trials)."""
 
-    class Jumpy(_Toy):
-        def grf(self, reactions):
-            g = super().grf(reactions)
-            return g + np.array([0.0, 0.0, 0.2]) * (g[2] > 0.97)
-
-    toy = Jumpy(initial_increment=0.05)
+    toy = _Jumping(initial_increment=0.05, above=0.97)
     solver = NewtonSolver(toy.model, SolverOptions())
     r = find_tmf(toy, solver, target=1.0, rel_tol=0.05, tmf0=1.0)
     assert r.converged, r.message
@@ -176,12 +183,7 @@ def test_a_grf_that_jumps_across_the_whole_band_fails_saying_where_and_keeps_the
     target 623.1 +- 6.2 N): every trial overshoots. The search fails after its trials, keeping the
     converged state under the jump, and says so with that state's GRF (it said 'last 0.0 N')."""
 
-    class Snap(_Toy):
-        def grf(self, reactions):
-            g = super().grf(reactions)
-            return g + np.array([0.0, 0.0, 0.2]) * (g[2] > 0.92)
-
-    toy = Snap(initial_increment=0.05)
+    toy = _Jumping(initial_increment=0.05, above=0.92)
     solver = NewtonSolver(toy.model, SolverOptions())
     r = find_tmf(toy, solver, target=1.0, rel_tol=0.05, tmf0=1.0, max_trials=4)
     assert not r.converged
