@@ -4,13 +4,23 @@ behind the README's standard-resolution figures (sessions 21-23).
 
     python benchmarks/trace_run.py run --resolution standard -o /tmp/std     # a fresh standard run
     python benchmarks/trace_run.py run --resume DIR                          # a copied mesh folder
+    python benchmarks/trace_run.py --timers run --resume DIR                 # + where the time goes
 
 Arguments are `footfe`'s own. Lines start with ``[trace]``; the run's own output is unchanged.
+``--timers`` (first) adds, after every increment, a ``[time]`` line of cumulative wall seconds and
+calls: the linear solves (``linsolve``; of which PARDISO's single- and double-precision factorise +
+solve, ``pardiso-s`` / ``pardiso-d``, and the conjugate gradients, ``cg``), the tangent assemblies
+inside the line search and outside it (``ls-system-K``, ``system-K``; of which the solids,
+``asm-K``, and each contact pair, ``contact-NAME-K``), the residual-only ones (``-f``) and the
+free-free block's extraction (``K_ff``).
 """
 
 from __future__ import annotations
 
+import collections
+import functools
 import sys
+import time
 
 import numpy as np
 
@@ -32,10 +42,73 @@ def _traced(init):
     return wrapped
 
 
+def _install_timers() -> None:
+    """Wraps the solver's stages with cumulative wall-clock counters, printed after each increment."""
+    import footfe.contact.nts as nts
+    import footfe.solver.assembly as assembly
+    import footfe.solver.linalg as linalg
+    import footfe.solver.newton as newton
+
+    seconds, calls = collections.defaultdict(float), collections.Counter()
+    where = [""]  # "ls-" while the line search runs
+
+    def timed(fn, key):
+        @functools.wraps(fn)
+        def wrapper(*args, **kwargs):
+            t = time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                k = key(*args, **kwargs)
+                seconds[k] += time.perf_counter() - t
+                calls[k] += 1
+        return wrapper
+
+    def kind(tangent):
+        return "K" if tangent else "f"
+
+    linalg.LinearSolver.solve = timed(linalg.LinearSolver.solve, lambda *a, **k: "linsolve")
+    linalg._Pardiso.__call__ = timed(linalg._Pardiso.__call__, lambda self, *a, **k: "pardiso-" + ("s" if self.single else "d"))
+    linalg.preconditioned_cg = timed(linalg.preconditioned_cg, lambda *a, **k: "cg")
+    assembly.Assembler.assemble = timed(assembly.Assembler.assemble, lambda self, u, tangent=True, **k: f"asm-{kind(tangent)}")
+    newton._System.__call__ = timed(newton._System.__call__, lambda self, u, tangent=True: f"{where[0]}system-{kind(tangent)}")
+    newton._Partition.K_ff = timed(newton._Partition.K_ff, lambda *a, **k: "K_ff")
+    nts.NodeToSurface.evaluate = timed(nts.NodeToSurface.evaluate,
+                                       lambda self, u, tangent=True: f"contact-{self.pair.name}-{kind(tangent)}")
+    line_search = newton._line_search
+
+    def searched(*args, **kwargs):
+        where[0] = "ls-"
+        try:
+            return line_search(*args, **kwargs)
+        finally:
+            where[0] = ""
+
+    newton._line_search = searched
+    increment, t0 = newton._increment, time.perf_counter()
+
+    def reported(*args, **kwargs):
+        out = increment(*args, **kwargs)
+        joints = [k for k in seconds if k.startswith("contact-") and "FOOT_PAD" not in k]
+        shown = {k: (seconds[k], calls[k]) for k in sorted(seconds) if k not in joints}
+        for tail in ("K", "f"):  # the articular pairs summed, the pad on its own
+            ks = [k for k in joints if k.endswith(tail)]
+            if ks:
+                shown[f"contact-joints-{tail}"] = (sum(seconds[k] for k in ks), sum(calls[k] for k in ks))
+        print(f"[time] wall {time.perf_counter() - t0:.1f} " + " ".join(f"{k} {s:.1f}/{n}" for k, (s, n) in shown.items()),
+              flush=True)
+        return out
+
+    newton._increment = reported
+
+
 def main() -> None:
     import footfe.solver.newton as newton
     from footfe.cli import app
 
+    if sys.argv[1:2] == ["--timers"]:
+        del sys.argv[1]
+        _install_timers()
     newton.NewtonSolver.__init__ = _traced(newton.NewtonSolver.__init__)
     sys.argv = ["footfe", *sys.argv[1:]]
     app()
