@@ -11,8 +11,9 @@ Arguments are `footfe`'s own. Lines start with ``[trace]``; the run's own output
 calls: the linear solves (``linsolve``; of which PARDISO's single- and double-precision factorise +
 solve, ``pardiso-s`` / ``pardiso-d``, and the conjugate gradients, ``cg``), the tangent assemblies
 inside the line search and outside it (``ls-system-K``, ``system-K``; of which the solids,
-``asm-K``, and each contact pair, ``contact-NAME-K``), the residual-only ones (``-f``) and the
-free-free block's extraction (``K_ff``).
+``asm-K``, the foot-pad contact, ``contact-FOOT_PAD-K``, and the articular pairs together,
+``contact-joints-K``), the residual-only ones (``-f``) and the free-free block's extraction
+(``K_ff``).
 """
 
 from __future__ import annotations
