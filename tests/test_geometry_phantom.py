@@ -161,3 +161,20 @@ def test_smooth_difference_rounds_the_rim_and_leaves_faces_alone():
     assert ((d1 >= 0) & (d0 < 0)).sum() > 0  # but some material near the rim is gone
     # at the rim itself the plain field is 0 (on the surface); rounded, the point is outside by k / 4
     assert float(round_.sdf(np.array([4.0]), np.array([0.0]), np.array([5.0]))[0]) == pytest.approx(0.5, abs=1e-6)
+
+
+def test_trochlea_stays_carved_past_the_plafonds_rim(ph):
+    """The talus's surface about the ankle axis (sagittal slab through it, labels) keeps the
+    radius it has under the plafond for 20 deg past the plafond's posterior rim (at 44 deg): the
+    talus turns ~16 deg in the mortise under the push-off. With articular_margin = 0 the carve
+    ended at the rim and the surface stood half the gap proud from 48 deg on (17.8-17.95 mm
+    against 17.2-17.45: 0.5 mm bins of the 0.5 mm lattice)."""
+    axis = np.asarray(ph.landmarks["talar_dome_top"], float) - np.array([0.0, 0.0, 18.0])
+    idx = np.argwhere(ph.labels == L.LABELS["talus"])
+    X = ph.affine[:3, 3] + idx * ph.affine[0, 0]
+    X = X[np.abs(X[:, 1] - axis[1]) < 2.0]
+    r = np.hypot(X[:, 0] - axis[0], X[:, 2] - axis[2])
+    behind = np.degrees(np.arctan2(axis[0] - X[:, 0], X[:, 2] - axis[2]))  # + posterior
+    under = r[(behind > 0) & (behind < 40)].max()
+    past = [r[(behind >= a) & (behind < a + 4)].max() for a in range(44, 64, 4)]
+    assert max(past) <= under + 0.3, (under, past)

@@ -152,6 +152,32 @@ def test_carve_joint_spaces_synthetic():
     assert (out[19:22, 0:3, :] == L.SOFT_TISSUE).all()
 
 
+def test_carve_joint_spaces_lines_a_recessed_articular_surface_past_its_partners_rim():
+    """The talocrural cavity (Articulation.recess 7 mm) reaches past the tibia's rim over the
+    talus's top (the slave's surface): the soft tissue within half of max_gap of the talus is empty
+    as far as the distances to the two bones add up to max_gap + h + 7 mm, and tissue further out
+    stays, as does the tissue on the tibia's end face; an articulation without a recess
+    (talofibular, the same blocks) ends its joint space at the rim."""
+    h = 0.5
+    vol = np.full((30, 80, 30), L.SOFT_TISSUE, np.uint8)
+    vol[5:25, 5:25, 16:26] = L.LABELS["tibia"]      # ends at y index 25 (its rim)
+    vol[5:25, 5:75, 4:13] = L.LABELS["talus"]       # 3 voxels below, reaching 25 mm further in y
+    out, _ = carve_joint_spaces(vol, (h, h, h), max_gap=2.0)
+    lining = out[15, :, 13]                          # the tissue voxel row on the talus's top
+    empty = np.flatnonzero(lining == 0)
+    assert empty.min() <= 6 and (lining[6:25] == 0).all()
+    # the last empty voxel, r past the rim's voxel: 0.5 to the talus + sqrt(r^2 + 1.5^2) to the
+    # tibia's rim voxel <= 2 + 0.5 + 7, so r <= 8.87 mm: 8.5 mm on the lattice
+    reach = (empty.max() - 24) * h
+    assert reach == 8.5, reach
+    assert (out[15, 30:45, 15] == L.SOFT_TISSUE).all()   # 1.5 mm off the talus: not lining
+    assert (out[15, 60:, 13] == L.SOFT_TISSUE).all()      # far past the rim
+    assert (out[15, 25, 17:26] == L.SOFT_TISSUE).all()    # on the tibia's end face
+    vol[vol == L.LABELS["tibia"]] = L.LABELS["fibula"]
+    out2, _ = carve_joint_spaces(vol, (h, h, h), max_gap=2.0)
+    assert (out2[15, 28:, 13] == L.SOFT_TISSUE).all()
+
+
 def test_bad_affine_and_preset(phantom):
     with pytest.raises(MeshError, match="axis-aligned"):
         mesh_volume(phantom.labels, np.array([[0, 0.5, 0, 0], [0.5, 0, 0, 0], [0, 0, 0.5, 0], [0, 0, 0, 1.0]]))

@@ -91,12 +91,18 @@ class Articulation:
     """One modelled articulation: two bones whose facing surfaces become a contact pair.
 
     ``master`` is the larger / proximal bone (the master surface in ABAQUS terms), ``slave`` the other.
+    ``recess``: how far (mm, as the distance to the master) the joint's cavity reaches past the
+    master's rim over the slave's surface (its synovial recess), so that the articular surface
+    the slave turns under the master's rim is a contact surface instead of bone bonded to soft
+    tissue: the talar trochlea's arc (about 105 deg) exceeds the tibial plafond's (about 85 deg),
+    and under the push-off the talus turns 15.7 deg in the mortise.
     """
 
     name: str
     group: str  # ankle | tarsal | tarsometatarsal | metatarsophalangeal
     master: str
     slave: str
+    recess: float = 0.0
 
     @property
     def labels(self) -> tuple[int, int]:
@@ -104,7 +110,7 @@ class Articulation:
 
 
 ARTICULATIONS: tuple[Articulation, ...] = (
-    Articulation("talocrural", "ankle", "tibia", "talus"),
+    Articulation("talocrural", "ankle", "tibia", "talus", recess=7.0),
     Articulation("talofibular", "ankle", "fibula", "talus"),
     Articulation("talocalcaneal", "tarsal", "calcaneus", "talus"),  # subtalar
     Articulation("talonavicular", "tarsal", "talus", "navicular"),

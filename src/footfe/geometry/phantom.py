@@ -60,6 +60,10 @@ class PhantomError(FootFEError, ValueError):
     """Phantom parameters are out of their plausible range."""
 
 
+#: mm (x the phantom's scale) over which an articular surface's carve rises back past its margin
+ARTICULAR_RAMP = 3.0
+
+
 @dataclass(frozen=True)
 class PhantomParams:
     """Parameters of the built-in phantom (lengths in mm, angles in degrees).
@@ -72,7 +76,13 @@ class PhantomParams:
     plafond_rim: blend radius of the plafond's rims, where the mortise cut meets the distal tibia
     (0 = sharp). The augmented two-pass joints need ~3 mm: at a sharp rim their first update
     inverted a talar element under the posterior-medial rim (examples/penetration_free.yaml).
-    leg_cut_above_ankle: height of the proximal cut above the talar dome.
+    articular_margin: how far past its partner's rim (mm, as the distance to the partner) an
+    articulating bone's surface stays carved by half the gap, then rises back over
+    ``ARTICULAR_RAMP`` mm (0: the carve ends where the surfaces are a gap apart, leaving each bone
+    half a gap proud just past its partner's rim). The talus turns 15.7 deg in the mortise under
+    the push-off (about 5 mm of the trochlea's arc) and the trochlea's cartilage covers more arc
+    than the plafond does for that reason; the proud band had turned under the plafond and
+    carried the ankle's 4.3 kN on one line of nodes (683 MPa, 0.68 mm into the tibia).
     side: "right" or "left" (left = mirror image in y).
     voxel_mm: voxel edge (isotropic).
     noise_hu, seed: Gaussian CT noise (HU) and its seed (the phantom is deterministic).
@@ -85,6 +95,7 @@ class PhantomParams:
     forefoot_pad: float = 15.0
     joint_gap: float = 1.1
     plafond_rim: float = 0.0
+    articular_margin: float = 7.0
     leg_cut_above_ankle: float = 90.0
     side: str = "right"
     voxel_mm: float = 0.5
@@ -100,6 +111,7 @@ class PhantomParams:
             (6 <= self.forefoot_pad <= 25, "forefoot_pad must be 6-25 mm"),
             (0.5 <= self.joint_gap <= 3.0, "joint_gap must be 0.5-3 mm"),
             (0.0 <= self.plafond_rim <= 6.0, "plafond_rim must be 0-6 mm"),
+            (0.0 <= self.articular_margin <= 12.0, "articular_margin must be 0-12 mm"),
             (40 <= self.leg_cut_above_ankle <= 200, "leg_cut_above_ankle must be 40-200 mm"),
             (self.side in ("right", "left"), "side must be 'right' or 'left'"),
             (0.2 <= self.voxel_mm <= 2.0, "voxel_mm must be 0.2-2 mm"),
@@ -437,7 +449,12 @@ def make_phantom(params: PhantomParams | None = None) -> Phantom:
     z_cut = info["z_cut"]
 
     # bone distance fields, each on its own padded box
-    pad = g + 4.0
+    margin = float(p.articular_margin) * info["s"]
+    ramp = ARTICULAR_RAMP * info["s"] if margin > 0 else 0.0
+    # the fields must reach past the margin's ramp on both sides: a carve cut off at a box's edge
+    # would leave a step of its own
+    pad = g + 4.0 + margin + ramp
+    articulating = {frozenset((a.master, a.slave)) for a in L.ARTICULATIONS}
     crops: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
     for name in L.BONES:
         i0, i1 = _box_idx(bones[name], origin, n, h, pad)
@@ -460,8 +477,16 @@ def make_phantom(params: PhantomParams | None = None) -> Phantom:
             fa, fb = da[sa], db[sb]
             if not ((fa < g).any() and (fb < g).any()):
                 continue
-            carved[a][sa] = np.maximum(carved[a][sa], 0.5 * (fa - fb + g))
-            carved[b][sb] = np.maximum(carved[b][sb], 0.5 * (fb - fa + g))
+            # depth of the carve at each point (phi_A + phi_B: how far apart the raw surfaces are
+            # there): half the gap plus half the overlap where they touch or overlap, so the carved
+            # surfaces lie exactly the gap apart; past the partner's rim an articular surface stays
+            # half a gap down for `margin`, then rises back over `ramp` (see PhantomParams)
+            q = fa + fb
+            depth = 0.5 * (g - q)
+            if margin > 0 and frozenset((a, b)) in articulating:
+                depth = np.maximum(depth, 0.5 * g * np.clip((margin + ramp - q) / ramp, 0.0, 1.0))
+            carved[a][sa] = np.maximum(carved[a][sa], fa + depth)
+            carved[b][sb] = np.maximum(carved[b][sb], fb + depth)
 
     labels = np.zeros(tuple(n), np.uint8)
     bone_min = np.full(tuple(n), 1e3, np.float32)

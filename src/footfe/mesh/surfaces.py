@@ -129,8 +129,9 @@ def add_named_surfaces(mesh, plantar_height: float = 20.0, joint_search: float =
             surfaces[f"{a.name}__{a.slave}"] = np.zeros((0, 3), np.int64)
             continue
         ta, tb = cKDTree(cent[fa]), cKDTree(cent[fb])
-        da, _ = tb.query(cent[fa], distance_upper_bound=joint_search)
-        db, _ = ta.query(cent[fb], distance_upper_bound=joint_search)
+        reach = joint_search + a.recess  # a recess's lining lies up to that much further from the partner
+        da, _ = tb.query(cent[fa], distance_upper_bound=reach)
+        db, _ = ta.query(cent[fb], distance_upper_bound=reach)
         surfaces[f"{a.name}__{a.master}"] = tri[fa[np.isfinite(da)]]
         surfaces[f"{a.name}__{a.slave}"] = tri[fb[np.isfinite(db)]]
     mesh.surfaces = {k: np.ascontiguousarray(v, np.int64) for k, v in surfaces.items()}

@@ -159,12 +159,15 @@ def carve_joint_spaces(labels: np.ndarray, spacing, max_gap: float = 2.0,
 
     A soft-tissue voxel is joint space of pair (A, B) when its distances to A and to B (voxel centre
     to voxel centre, mm) add up to at most ``max_gap + max(spacing)``: the thin lens where the two
-    bone surfaces are within ``max_gap`` of each other. Returns the new volume and, per articulation,
-    the number of joint-space voxels (0 means the bones are not close there).
+    bone surfaces are within ``max_gap`` of each other; and, for an articulation with a ``recess``,
+    where it lies within half of ``max_gap`` of the slave bone and those distances add up to at most
+    ``max_gap + max(spacing) + recess``: a cavity lining the slave's articular surface past the
+    master's rim. Returns the new volume and, per articulation, the number of joint-space voxels (0 means
+    the bones are not close there).
     """
     out = labels.copy()
     h = np.asarray(spacing, float)
-    pad = np.ceil((max_gap + 1.0) / h).astype(int)
+    pad = np.ceil((max_gap + 1.0 + max((a.recess for a in articulations), default=0.0)) / h).astype(int)
     objs = ndimage.find_objects(labels)
     counts = {}
     for a in articulations:
@@ -187,6 +190,11 @@ def carve_joint_spaces(labels: np.ndarray, spacing, max_gap: float = 2.0,
         da = ndimage.distance_transform_edt(~ma, sampling=h)
         db = ndimage.distance_transform_edt(~mb, sampling=h)
         void = (da + db <= max_gap + h.max()) & (sub == L.SOFT_TISSUE)
+        if a.recess > 0:
+            # lining the slave's surface only: lining the master's too (the tibia's posterior face
+            # above the plafond) made master facets that talar points past the rim were measured
+            # against along their extended planes, wedging the talus (11.9 kN through the ankle)
+            void |= (db <= 0.5 * max_gap) & (da + db <= max_gap + h.max() + a.recess) & (sub == L.SOFT_TISSUE)
         out[sl][void] = L.BACKGROUND
         counts[a.name] = int(void.sum())
     return out, counts
