@@ -154,10 +154,10 @@ def test_carve_joint_spaces_synthetic():
 
 def test_carve_joint_spaces_lines_a_recessed_articular_surface_past_its_partners_rim():
     """The talocrural cavity (Articulation.recess 7 mm) reaches past the tibia's rim over the
-    talus's top (the slave's surface): the soft tissue within half of max_gap of the talus is empty
-    as far as the distances to the two bones add up to max_gap + h + 7 mm, and tissue further out
-    stays, as does the tissue on the tibia's end face; an articulation without a recess
-    (talofibular, the same blocks) ends its joint space at the rim."""
+    talus's top (the slave's surface): the soft tissue within RECESS_LINING x max_gap (1.5 mm) of
+    the talus is empty as far as the distances to the two bones add up to max_gap + h + 7 mm, and
+    tissue further out stays, as does the tissue on the tibia's end face; an articulation without
+    a recess (talofibular, the same blocks) ends its joint space at the rim."""
     h = 0.5
     vol = np.full((30, 80, 30), L.SOFT_TISSUE, np.uint8)
     vol[5:25, 5:25, 16:26] = L.LABELS["tibia"]      # ends at y index 25 (its rim)
@@ -170,7 +170,8 @@ def test_carve_joint_spaces_lines_a_recessed_articular_surface_past_its_partners
     # tibia's rim voxel <= 2 + 0.5 + 7, so r <= 8.87 mm: 8.5 mm on the lattice
     reach = (empty.max() - 24) * h
     assert reach == 8.5, reach
-    assert (out[15, 30:45, 15] == L.SOFT_TISSUE).all()   # 1.5 mm off the talus: not lining
+    assert (out[15, 30:38, 15] == 0).all()                # 1.5 mm off the talus: lining (to the sum)
+    assert (out[15, 30:45, 16] == L.SOFT_TISSUE).all()   # 2 mm off: not
     assert (out[15, 60:, 13] == L.SOFT_TISSUE).all()      # far past the rim
     assert (out[15, 25, 17:26] == L.SOFT_TISSUE).all()    # on the tibia's end face
     vol[vol == L.LABELS["tibia"]] = L.LABELS["fibula"]

@@ -153,6 +153,11 @@ class TetMesh:
 
 # ----------------------------------------------------------------------------------------------
 
+#: thickness of a recess's lining over the slave's surface, as a fraction of the joint space's
+#: ``max_gap`` (see carve_joint_spaces)
+RECESS_LINING = 0.75
+
+
 def carve_joint_spaces(labels: np.ndarray, spacing, max_gap: float = 2.0,
                        articulations=L.ARTICULATIONS) -> tuple[np.ndarray, dict]:
     """Set to 0 (empty) the soft-tissue voxels lying between the two bones of each articulation.
@@ -160,7 +165,7 @@ def carve_joint_spaces(labels: np.ndarray, spacing, max_gap: float = 2.0,
     A soft-tissue voxel is joint space of pair (A, B) when its distances to A and to B (voxel centre
     to voxel centre, mm) add up to at most ``max_gap + max(spacing)``: the thin lens where the two
     bone surfaces are within ``max_gap`` of each other; and, for an articulation with a ``recess``,
-    where it lies within half of ``max_gap`` of the slave bone and those distances add up to at most
+    where it lies within ``RECESS_LINING`` x ``max_gap`` of the slave bone and those distances add up to at most
     ``max_gap + max(spacing) + recess``: a cavity lining the slave's articular surface past the
     master's rim. Returns the new volume and, per articulation, the number of joint-space voxels (0 means
     the bones are not close there).
@@ -194,7 +199,7 @@ def carve_joint_spaces(labels: np.ndarray, spacing, max_gap: float = 2.0,
             # lining the slave's surface only: lining the master's too (the tibia's posterior face
             # above the plafond) made master facets that talar points past the rim were measured
             # against along their extended planes, wedging the talus (11.9 kN through the ankle)
-            void |= (db <= 0.5 * max_gap) & (da + db <= max_gap + h.max() + a.recess) & (sub == L.SOFT_TISSUE)
+            void |= (db <= RECESS_LINING * max_gap) & (da + db <= max_gap + h.max() + a.recess) & (sub == L.SOFT_TISSUE)
         out[sl][void] = L.BACKGROUND
         counts[a.name] = int(void.sum())
     return out, counts
