@@ -381,6 +381,11 @@ def test_an_update_that_fails_once_is_retried_whole_before_it_is_halved():
     assert r.converged and aug._failed, r.message
     assert aug.relaxation == 1.0 and aug.updates == 3 and aug.excess <= 1.0
     assert sum("retried with 1 of the update" in m for m in msgs) == 1, msgs
+    # the failed attempt is set aside, not the solution's: the case's files are its results, not
+    # INCOMPLETE_ ones (session 31's standard run: converged on the target, written as INCOMPLETE_)
+    failed = [s for s in solver.summaries if not s.converged]
+    assert len(failed) == 1 and failed[0].superseded
+    assert solver.converged and solver.solution().converged
 
 
 def test_a_settling_that_cannot_converge_keeps_the_landed_state_and_says_so():
@@ -395,6 +400,8 @@ def test_a_settling_that_cannot_converge_keeps_the_landed_state_and_says_so():
     assert "tolerance is not met" in r.message and "2.00 x the tolerance" in r.message, r.message
     assert aug.augment is False and aug.updates == 0
     assert sum("retried with" in m for m in msgs) == 4  # the same update once, then 1/2, 1/4, 1/8
+    # the state kept is an equilibrium on the target (the message says what is unmet), not a failed solve
+    assert all(s.superseded for s in solver.summaries if not s.converged) and solver.solution().converged
 
 
 def test_an_overlap_over_the_tolerance_earns_updates_the_contact_points_do_not_ask_for():

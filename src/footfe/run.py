@@ -292,6 +292,7 @@ def case_summary(fm, solver, result, case, cfg: Config, wall: float) -> dict:
         "iterations": sum(s.iterations for s in steps),
         "wall_time_s": round(wall, 2),
         "solver_statistics": {"steps": len(steps), "converged_steps": sum(bool(s.converged) for s in steps),
+                              "superseded_steps": sum(bool(s.superseded) for s in steps),
                               "increments": sum(s.increments for s in steps), "iterations": sum(s.iterations for s in steps),
                               "cutbacks": sum(s.cutbacks for s in steps), "solve_wall_time_s": round(sum(s.wall_time for s in steps), 2),
                               "case_wall_time_s": round(wall, 2), "linear_solver": cfg.solver.backend,

@@ -208,6 +208,7 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
             elif not summ.converged:
                 # the solver keeps the state gone back to, an equilibrium to the force criterion
                 solver.restore_state(state, fm.loads(t_b, muscle_scale).vector(n_dof))
+                summ.superseded = True
                 warning = (f"the landed state at TMF {t_b:.1f} N is accepted by the force criterion only (iterated on at "
                            f"its load it did not converge further: {summ.message})")
                 if log:
@@ -297,6 +298,10 @@ def _update_multipliers(fm, solver, tmf, muscle_scale, augment, n, log, progress
         summ = solver.run_step(step)
         for c in augment:
             c.force_augment = False
+        if not summ.converged:
+            # the solver is back at the last converged state, from which the search goes on
+            # (whether the update is retried or given up): this failure is not the solution's
+            summ.superseded = True
         if summ.converged:
             done, retried = done + 1, False
             rf = solver.reactions()

@@ -196,6 +196,10 @@ class StepSummary:
     time_reached: float = 0.0
     period: float = 1.0
     message: str = ""
+    #: a failed step its caller set aside, the solver back at the state the step began from (an
+    #: augmented-Lagrangian update retried or given up, a landed state's settling that could not
+    #: converge): the solve goes on from that state, so the failure is not the solution's
+    superseded: bool = False
 
 
 @dataclass
@@ -441,7 +445,7 @@ class NewtonSolver:
 
     @property
     def converged(self) -> bool:
-        return all(s.converged for s in self.summaries)
+        return all(s.converged or s.superseded for s in self.summaries)
 
     def contribution_history(self) -> dict[str, np.ndarray]:
         """The history the contributions carry from one converged increment to the next (contact
@@ -692,7 +696,7 @@ class NewtonSolver:
         return u_new, ok, f_new
 
     def solution(self) -> Solution:
-        failed = [s for s in self.summaries if not s.converged]
+        failed = [s for s in self.summaries if not (s.converged or s.superseded)]
         message = failed[0].message if failed else "all steps converged"
         return Solution(self.u.reshape(-1, 3).copy(), self.reactions(), self.f_int, not failed, self.summaries,
                         self.history, message)
