@@ -140,13 +140,15 @@ def test_signs_of_inversion_and_adduction_on_both_feet():
 
 def test_proximal_table_and_csv(tmp_path):
     assert set(PROXIMAL) == set(L.BONES) and PROXIMAL["tibia"] is None
-    # every modelled articulation's slave has its master as proximal neighbour, and the table is a tree
+    # the two bones of every modelled proximal-distal articulation are neighbours in the table (its
+    # slave is the convex bone, which is the proximal one at the talonavicular, naviculocuneiform
+    # and MTP joints), and the table is a tree
     # (the subtalar, talofibular, cuneocuboid and intercuneiform pairs are not proximal-distal chains)
     chain = [a for a in L.ARTICULATIONS if a.group in ("tarsometatarsal", "metatarsophalangeal")
              or a.name in ("talocrural", "talonavicular", "calcaneocuboid") or a.name.startswith("naviculocuneiform")]
     assert len(chain) == 16
     for a in chain:
-        assert PROXIMAL[a.slave] == a.master, a.name
+        assert PROXIMAL[a.slave] == a.master or PROXIMAL[a.master] == a.slave, a.name
     for b in L.BONES:
         seen, p = set(), b
         while p is not None:

@@ -262,16 +262,14 @@ def test_pushoff_loads_the_forefoot_with_physiological_pressures(pushoff_dir):
     assert abs(_case(pushoff_dir, "baseline")["metatarsal2_angle_deg"]["loaded"] - 25.0) < 5.0
 
 
-@pytest.mark.xfail(strict=True, reason="issue 5: with the defaults (one-pass joints, 1000 MPa/mm penalty stop) the talus sits "
-                   "0.67 mm in the tibia (675 MPa on the plafond's posterior rim) and proximal rims 0.36-0.60 mm in their "
-                   "partners; examples/penetration_free.yaml (two-pass, 3000 MPa/mm augmented to 0.15 mm, rounded plafond "
-                   "rims) meets 0.2 mm (0.08-0.14 mm) but stalled the toe flexors off on one of three fresh meshes")
 def test_pushoff_bones_do_not_interpenetrate(pushoff_dir):
     """No articular contact closes more than 0.2 mm past bone-on-bone (COPEN < 0: the cartilage
     layer squeezed out and the bones overlapping), a fifth of the phantom's 1.1 mm joint space; and
     no bone's surface lies more than 0.2 mm inside its partner's (either way round: the contact's
-    COPEN sees only its slave's nodes). examples/penetration_free.yaml's augmentation tolerance
-    is 0.15 mm; session 17's fresh runs with it ended at 0.08-0.14 mm."""
+    COPEN sees only its slave's nodes, each articulation's convex bone). The default augmentation
+    tolerance is 0.15 mm (materials.bone_penetration_tol); session 31's baseline on a fresh coarse
+    mesh ended at 0.06 mm of penetration and 0.14 mm of overlap, where the 1000 MPa/mm stop with the
+    distal bones as slaves left 0.49 mm and 0.79 mm."""
     for name in ("baseline", "toe_flexors_off"):
         s = _case(pushoff_dir, name)
         worst = {p["pair"]: p["max_penetration_mm"] for p in s["contact_pairs"] if p["pair"] != "FOOT_PAD"}

@@ -36,8 +36,9 @@ class PhantomConfig(_Strict):
     plantar_tissue_scale: float = Field(1.0, gt=0.3, lt=3.0, description="scales plantar soft-tissue thickness")
     arch_scale: float = Field(1.0, gt=0.3, lt=2.0, description="scales calcaneal pitch and 1st metatarsal declination")
     plafond_rim: float = Field(0.0, ge=0.0, le=6.0, description=(
-        "blend radius of the tibial plafond's rims, mm (0 = sharp); the augmented two-pass joints of "
-        "examples/penetration_free.yaml need 3"))
+        "blend radius of the tibial plafond's rims, mm (0 = sharp). Session 17's augmented two-pass joints "
+        "needed 3 (a talar element inverted under a sharp rim); with the talocrural recess (session 29) the "
+        "augmented defaults do not"))
 
 
 class MaterialsConfig(_Strict):
@@ -64,22 +65,24 @@ class MaterialsConfig(_Strict):
         "cartilage Poisson ratio nu (thesis Table 2.2.2.1: 0.4): the joint's elastic foundation then uses the "
         "layer's confined modulus E_c (1 - nu) / ((1 + nu) (1 - 2 nu)), 2.16 MPa, as the elastic-foundation "
         "model of articular contact does (Blankevoort et al. 1991, Bei & Fregly 2004); null: E_c itself"))
-    bone_contact_stiffness: float | None = Field(1000.0, gt=0, description=(
+    bone_contact_stiffness: float | None = Field(3000.0, gt=0, description=(
         "extra slope once a joint's cartilage layer is squeezed through (bone on bone), MPa/mm; null = none. "
-        "Coarse phantom at the target, one-pass: the talus 0.67 mm into the tibia (675 MPa on the plafond's "
-        "posterior rim row), the proximal rims up to 0.60 mm; examples/penetration_free.yaml: 3000, two-pass, "
-        "augmented (every joint within 0.14 mm)"))
-    bone_penetration_tol: float | None = Field(None, gt=0, description=(
+        "With 1000 and no augmentation (sessions 16-30) the coarse phantom's rims sat up to 0.49 mm deep at "
+        "the target (TMT5, 491 MPa); with 3000 alone (session 31, convex slaves) 0.25 mm"))
+    bone_penetration_tol: float | None = Field(0.15, gt=0, description=(
         "augmented Lagrangian on the bone stop once the GRF search has landed: while a joint's bone-on-bone "
         "penetration or the bones' overlap exceeds this (mm), each contact point's stop multiplier is updated to "
-        "its pressure (Uzawa), one update an increment of a step at the same TMF, and the GRF is checked again; "
-        "null: the plain penalty. examples/penetration_free.yaml: 0.15 (4 updates, 42 iterations, on the coarse "
-        "phantom)"))
+        "its pressure (Uzawa), one update an increment of a step at the same TMF, and the GRF is checked again "
+        "(issue 5's check is 0.2 mm); null: the plain penalty. Coarse baseline, session 31: 2 updates of 8 "
+        "iterations and a second TMF trial of 4 (the stiffened joints raise the GRF 628 -> 635 N); worst "
+        "penetration 0.06 mm, overlap 0.14 mm"))
     joint_two_pass: bool = Field(False, description=(
         "joint contact both ways round (balanced two-pass: each bone's surface nodes kept out of the other, each on "
-        "half its area); false: node-to-surface from the distal bone only, whose convex proximal rims sink into it "
-        "unseen (coarse phantom, 1000 MPa/mm: naviculocuneiform 1 0.48-0.60 mm, TMT5 0.43, TMT1 0.36); about 1.15x "
-        "the time an iteration"))
+        "half its area); false: node-to-surface from each articulation's convex bone (footfe.geometry.labels."
+        "Articulation). About 1.15x the time an iteration; with 3000 MPa/mm and the augmentation (session 31) "
+        "the coarse baseline snapped through on one of two fresh meshes (GRF 613 -> 636 N between TMF 4205 and "
+        "4242 N: the lateral column locking, calcaneocuboid +144 N and TMT5 +167 N at one TMF) and the standard "
+        "baseline took 37 min, its MTH5 peak 1028 kPa"))
 
     @model_validator(mode="after")
     def _augmentation_needs_a_stop(self):

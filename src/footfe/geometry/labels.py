@@ -90,7 +90,14 @@ def is_bone(label: int) -> bool:
 class Articulation:
     """One modelled articulation: two bones whose facing surfaces become a contact pair.
 
-    ``master`` is the larger / proximal bone (the master surface in ABAQUS terms), ``slave`` the other.
+    ``slave`` is the bone whose articular surface is convex where one is (a head or a condyle:
+    the talar head at the talonavicular, the navicular's distal facets at the naviculocuneiforms,
+    the metatarsal heads at the MTPs), else the distal bone; ``master`` is the other (the master
+    surface in ABAQUS terms). Node-to-surface contact keeps only the slave's nodes out of the
+    master, so a convex master sinks into its partner unseen: with the distal bones as slaves
+    (sessions 1-30) the talus sat 0.33 mm inside the navicular, metatarsal 4 0.40 mm inside its
+    phalanx and the navicular 0.27 mm inside the medial cuneiform on the coarse push-off, their
+    own contact points reading 0.0-0.23 mm (session 31).
     ``recess``: how far (mm, as the distance to the master) the joint's cavity reaches past the
     master's rim over the slave's surface (its synovial recess), so that the articular surface
     the slave turns under the master's rim is a contact surface instead of bone bonded to soft
@@ -113,11 +120,11 @@ ARTICULATIONS: tuple[Articulation, ...] = (
     Articulation("talocrural", "ankle", "tibia", "talus", recess=7.0),
     Articulation("talofibular", "ankle", "fibula", "talus"),
     Articulation("talocalcaneal", "tarsal", "calcaneus", "talus"),  # subtalar
-    Articulation("talonavicular", "tarsal", "talus", "navicular"),
+    Articulation("talonavicular", "tarsal", "navicular", "talus"),  # the talar head convex
     Articulation("calcaneocuboid", "tarsal", "calcaneus", "cuboid"),
-    Articulation("naviculocuneiform1", "tarsal", "navicular", "medial_cuneiform"),
-    Articulation("naviculocuneiform2", "tarsal", "navicular", "intermediate_cuneiform"),
-    Articulation("naviculocuneiform3", "tarsal", "navicular", "lateral_cuneiform"),
+    Articulation("naviculocuneiform1", "tarsal", "medial_cuneiform", "navicular"),  # the facets convex
+    Articulation("naviculocuneiform2", "tarsal", "intermediate_cuneiform", "navicular"),
+    Articulation("naviculocuneiform3", "tarsal", "lateral_cuneiform", "navicular"),
     Articulation("cuneocuboid", "tarsal", "cuboid", "lateral_cuneiform"),
     Articulation("intercuneiform1", "tarsal", "medial_cuneiform", "intermediate_cuneiform"),
     Articulation("tarsometatarsal1", "tarsometatarsal", "medial_cuneiform", "metatarsal1"),
@@ -125,11 +132,11 @@ ARTICULATIONS: tuple[Articulation, ...] = (
     Articulation("tarsometatarsal3", "tarsometatarsal", "lateral_cuneiform", "metatarsal3"),
     Articulation("tarsometatarsal4", "tarsometatarsal", "cuboid", "metatarsal4"),
     Articulation("tarsometatarsal5", "tarsometatarsal", "cuboid", "metatarsal5"),
-    Articulation("metatarsophalangeal1", "metatarsophalangeal", "metatarsal1", "proximal_phalanx1"),
-    Articulation("metatarsophalangeal2", "metatarsophalangeal", "metatarsal2", "proximal_phalanx2"),
-    Articulation("metatarsophalangeal3", "metatarsophalangeal", "metatarsal3", "proximal_phalanx3"),
-    Articulation("metatarsophalangeal4", "metatarsophalangeal", "metatarsal4", "proximal_phalanx4"),
-    Articulation("metatarsophalangeal5", "metatarsophalangeal", "metatarsal5", "proximal_phalanx5"),
+    Articulation("metatarsophalangeal1", "metatarsophalangeal", "proximal_phalanx1", "metatarsal1"),  # the heads convex
+    Articulation("metatarsophalangeal2", "metatarsophalangeal", "proximal_phalanx2", "metatarsal2"),
+    Articulation("metatarsophalangeal3", "metatarsophalangeal", "proximal_phalanx3", "metatarsal3"),
+    Articulation("metatarsophalangeal4", "metatarsophalangeal", "proximal_phalanx4", "metatarsal4"),
+    Articulation("metatarsophalangeal5", "metatarsophalangeal", "proximal_phalanx5", "metatarsal5"),
 )
 ARTICULATION_BY_NAME: dict[str, Articulation] = {a.name: a for a in ARTICULATIONS}
 assert len(ARTICULATIONS) == 20

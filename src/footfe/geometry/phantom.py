@@ -74,8 +74,9 @@ class PhantomParams:
     heel_pad, forefoot_pad: plantar soft-tissue thickness under the calcaneus / MTH2.
     joint_gap: separation of articulating bone surfaces.
     plafond_rim: blend radius of the plafond's rims, where the mortise cut meets the distal tibia
-    (0 = sharp). The augmented two-pass joints need ~3 mm: at a sharp rim their first update
-    inverted a talar element under the posterior-medial rim (examples/penetration_free.yaml).
+    (0 = sharp). Session 17's augmented two-pass joints needed ~3 mm (at a sharp rim their first
+    update inverted a talar element under the posterior-medial rim); with the talocrural recess
+    (session 29) the augmented defaults run with 0.
     articular_margin: how far past its partner's rim (mm, as the distance to the partner) an
     articulating bone's surface stays carved by half the gap, then rises back over
     ``ARTICULAR_RAMP`` mm (0: the carve ends where the surfaces are a gap apart, leaving each bone

@@ -34,7 +34,7 @@ import numpy as np
 from footfe.geometry import labels as L
 
 #: The proximal neighbour of each bone (None: the root, the fixed tibia). Bones of a modelled
-#: articulation follow footfe.geometry.labels.ARTICULATIONS (master = proximal).
+#: articulation are neighbours here, whichever of them is its contact slave.
 PROXIMAL: dict[str, str | None] = {
     "tibia": None,
     "fibula": "tibia",
