@@ -164,7 +164,7 @@ def test_a_case_that_does_not_converge_writes_no_file_that_passes_for_a_result(r
 # ---------------------------------------------------------------------------------------------
 # The plausibility checks of issue 5 on the coarse phantom's push-off itself, both cases at the
 # thesis's 623.1 N: `footfe run examples/thesis_cases.yaml` (the no-argument run's baseline plus
-# the toe flexors off; about 5 minutes on a 2-core machine).
+# the toe flexors off; about 7 minutes on a 2-core machine since session 31).
 
 TARGET = 623.1
 
