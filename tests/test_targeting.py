@@ -417,6 +417,36 @@ def test_an_overlap_over_the_tolerance_earns_updates_the_contact_points_do_not_a
     assert 2.0 * aug.excess <= 1.0
 
 
+def test_an_overlap_the_updates_do_not_lower_stops_them_after_one_and_says_so():
+    """An overlap where no contact point is (a master's rim, bone beside the partner's articular
+    surface) stays whatever the multipliers do: after one forced update that does not lower it by
+    a tenth the updates stop (the coarse toe-flexors-off case spent 13 on one, about 130
+    iterations), the case is on its target, and its message names the overlap left."""
+    toy = _Toy(initial_increment=0.05)
+    aug = _Augmented(3 * len(toy.model.nodes), excess=0.9)
+    msgs = []
+    solver = NewtonSolver(toy.model, SolverOptions(), contributions=[aug])
+    r = find_tmf(toy, solver, target=1.0, rel_tol=0.01, tmf0=0.5, augment=[aug], log=msgs.append,
+                 overlap_excess=lambda u: 1.4 - 0.05 * aug.updates)  # 1.40 -> 1.35: under a tenth
+    assert r.converged and abs(r.grf[2] - 1.0) <= 0.01, r.message
+    assert aug.updates == 1 and aug.augment is False and aug.force_augment is False
+    assert "overlap is 1.35 x the bone-penetration tolerance" in r.message and "1.40 x before" in r.message, r.message
+    assert any("does not reach it" in m for m in msgs), msgs
+
+
+def test_an_overlap_still_over_the_tolerance_after_the_last_update_is_named():
+    """Lowered by 15 % an update (progress enough to go on), the overlap is still 2.17 x the
+    tolerance when the updates run out: the message says so (the contact points' own excess is
+    within its tolerance, so nothing else would)."""
+    toy = _Toy(initial_increment=0.05)
+    aug = _Augmented(3 * len(toy.model.nodes), excess=0.9)
+    solver = NewtonSolver(toy.model, SolverOptions(), contributions=[aug])
+    r = find_tmf(toy, solver, target=1.0, rel_tol=0.01, tmf0=0.5, augment=[aug], max_updates=2,
+                 overlap_excess=lambda u: 3.0 * 0.85 ** aug.updates)
+    assert r.converged and aug.updates == 2, r.message
+    assert "overlap is 2.17 x the bone-penetration tolerance" in r.message and "after 2 updates" in r.message, r.message
+
+
 def test_a_resumed_search_from_a_state_past_the_target_unloads_on_its_first_increment():
     """A state saved above the target (the push-off after its multiplier updates raised the GRF
     1.4 % past it) resumed with its own TMF as the guess: the first trial must unload towards the

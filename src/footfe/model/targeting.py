@@ -41,6 +41,10 @@ class TargetingResult:
     message: str = ""
 
 
+# an update forced by the bodies' overlap alone (every contact point within its tolerance) must
+# lower that overlap to at least this fraction of itself, else the updates stop (they cannot reach it)
+OVERLAP_PROGRESS = 0.9
+
 def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, muscle_scale=None,
              tmf0: float | None = None, max_trials: int = 8, log=None, on_trial=None, reach: float = 10.0,
              progress=None, checkpoint=None, max_increment: float | None = None, augment=None,
@@ -285,11 +289,30 @@ def _settle(fm, solver, tmf, muscle_scale, augment, n, log, progress, checkpoint
 
 def _update_multipliers(fm, solver, tmf, muscle_scale, augment, n, log, progress, checkpoint, overlap_excess):
     w, done, retried = 1.0, 0, False
-    while done < n:
+    forced_from = None  # the overlap excess before the last converged update the overlap alone asked for
+    while True:
         contact = max(c.max_excess() for c in augment)
         overlap = overlap_excess(solver.u) if overlap_excess is not None and contact <= 1.0 else 0.0
         if contact <= 1.0 and overlap <= 1.0:
             break
+        if done >= n:
+            if contact <= 1.0:  # (the contact points' own excess is the caller's to report)
+                for c in augment:
+                    c.augment = False
+                return done, (f"the bones' overlap is {overlap:.2f} x the bone-penetration tolerance at TMF "
+                              f"{tmf:.1f} N after {done} updates")
+            break
+        if contact <= 1.0 and forced_from is not None and overlap > OVERLAP_PROGRESS * forced_from:
+            # the contact points' multipliers push only their own nodes: an overlap they do not
+            # lower lies where no contact point is (a master's rim, a bone's surface beside its
+            # partner's articular one). Measured on the coarse push-off (toe flexors off, session
+            # 32): 13 forced updates (about 130 iterations) left a cuboid rim node 0.21 mm inside
+            # metatarsal 5, 0.56 mm from its articular surface
+            for c in augment:
+                c.augment = False
+            return done, (f"the bones' overlap is {overlap:.2f} x the bone-penetration tolerance at TMF {tmf:.1f} N "
+                          f"({forced_from:.2f} x before the last update): the stop's augmentation does not reach it "
+                          "(it lies where no contact point of the joint is), so the updates stop there")
         for c in augment:
             c.relaxation, c.force_augment = w, contact <= 1.0
         step = fm.step(f"augmentation {done + 1}", tmf, muscle_scale)
@@ -304,6 +327,7 @@ def _update_multipliers(fm, solver, tmf, muscle_scale, augment, n, log, progress
             summ.superseded = True
         if summ.converged:
             done, retried = done + 1, False
+            forced_from = overlap if contact <= 1.0 else None
             rf = solver.reactions()
             if progress:
                 progress(solver.history[-1], tmf, float(fm.grf(rf)[2]))
