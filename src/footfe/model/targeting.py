@@ -45,6 +45,7 @@ class TargetingResult:
 # lower that overlap to at least this fraction of itself, else the updates stop (they cannot reach it)
 OVERLAP_PROGRESS = 0.9
 
+
 def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, muscle_scale=None,
              tmf0: float | None = None, max_trials: int = 8, log=None, on_trial=None, reach: float = 10.0,
              progress=None, checkpoint=None, max_increment: float | None = None, augment=None,
@@ -273,8 +274,10 @@ def _settle(fm, solver, tmf, muscle_scale, augment, n, log, progress, checkpoint
     Newton re-converges), until no contribution exceeds its tolerance. An update whose increment
     fails is retried (the solver keeps the last converged state, the contacts their multipliers
     there): once as it was, then with half the update, down to 1/8; past that the updates stop,
-    the multipliers frozen where they are. Returns the updates made and None when the tolerance
-    was met, else what was not."""
+    the multipliers frozen where they are. So do they where ``overlap_excess`` alone asked for
+    an update and it lowered that overlap by less than ``OVERLAP_PROGRESS`` requires, or where it
+    is still over 1 after the last. Returns the updates made and None when the tolerance was
+    met, else what was not."""
     for c in augment:
         c.augment = True
     held = [c for c in augment if hasattr(c, "hold_on_retry")]
