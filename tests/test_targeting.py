@@ -434,6 +434,24 @@ def test_an_overlap_the_updates_do_not_lower_stops_them_after_one_and_says_so():
     assert any("does not reach it" in m for m in msgs), msgs
 
 
+def test_a_penetration_over_the_tolerance_once_the_updates_stopped_is_named_too():
+    """Once the updates stop (an overlap they could not lower), the contacts' multipliers are
+    frozen; a penetration over the tolerance at the end (here it grows to 1.2 once they are
+    off, as a later trial's load can make it) is named beside the overlap."""
+
+    class _Growing(_Augmented):
+        def max_excess(self):
+            return self.excess if self.augment or self.updates == 0 else 1.2
+
+    toy = _Toy(initial_increment=0.05)
+    aug = _Growing(3 * len(toy.model.nodes), excess=0.9)
+    solver = NewtonSolver(toy.model, SolverOptions(), contributions=[aug])
+    r = find_tmf(toy, solver, target=1.0, rel_tol=0.01, tmf0=0.5, augment=[aug],
+                 overlap_excess=lambda u: 1.4)
+    assert r.converged and aug.updates == 1, r.message
+    assert "overlap is 1.40 x" in r.message and "the worst bone penetration is 1.20 x the tolerance at the end" in r.message, r.message
+
+
 def test_an_overlap_still_over_the_tolerance_after_the_last_update_is_named():
     """Lowered by 15 % an update (progress enough to go on), the overlap is still 2.17 x the
     tolerance when the updates run out: the message says so (the contact points' own excess is

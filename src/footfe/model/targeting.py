@@ -101,6 +101,7 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
         return TargetingResult(now, grf, True, [], f"GRF within {rel_tol:.1%} at the resumed state")
     points = list(hist)  # (TMF, GRF_z) at every converged increment
     warning = ""  # a settling that could not meet its tolerance
+    watched = list(augment or ())  # the augmented contacts, checked at the end even once their updates stopped
     carried = None  # size (N of TMF) of the increments the last trial ended on
     n_dof = fm.model.n_dof
     upper = None  # (TMF, GRF_z) of the last increment that overshot: the landing stays under it
@@ -244,6 +245,11 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
             if augment and max(c.max_excess() for c in augment) > 1.0:
                 warning = (f"the bone-penetration tolerance is not met after {max_updates} updates: the worst "
                            f"penetration is {max(c.max_excess() for c in augment):.2f} x the tolerance")
+            elif watched and not augment and max(c.max_excess() for c in watched) > 1.0:
+                # the updates stopped (a message above says why) and a later trial moved the joints
+                # with the multipliers frozen (the standard push-off, session 32: TMT5 0.166 mm)
+                warning = "; ".join(w for w in (warning, f"the worst bone penetration is {max(c.max_excess() for c in watched):.2f} "
+                                                         "x the tolerance at the end (its updates stopped before)") if w)
             return TargetingResult(reached, grf, True, hist[1:], f"GRF within {rel_tol:.1%} after {k} trial(s)" + (f"; {warning}" if warning else ""))
         (t0, g0), (t1, g1) = points[-2], points[-1]
         if g1 <= 0:
