@@ -280,4 +280,4 @@ def test_pushoff_bones_do_not_interpenetrate(pushoff_dir):
         overlap = {k: v["max_overlap_mm"] for k, v in s["bone_overlap"].items()}
         assert max(overlap.values()) <= 0.25, overlap
         if max(overlap.values()) > 0.15:
-            assert "overlap is" in s["message"], (s["message"], overlap)
+            assert f"at the end the bones overlap {max(overlap.values()):.2f} mm" in s["message"], (s["message"], overlap)

@@ -264,10 +264,17 @@ def case_summary(fm, solver, result, case, cfg: Config, wall: float) -> dict:
     support = {"tibia_fibula": rf[leg_fixed].sum(0).tolist(),
                "soft_tissue_cut": rf[np.setdiff1d(fm.fixed_nodes, leg_fixed)].sum(0).tolist(),
                "ground": rf[fm.ground_nodes].sum(0).tolist()}
+    overlap = _bone_overlap(model, u)
+    message = result.message
+    tol = cfg.materials.bone_penetration_tol
+    worst = max(((v["max_overlap_mm"], k) for k, v in overlap.items()), default=(0.0, ""))
+    if tol is not None and worst[0] > tol:
+        # the final state's, whatever the search said on the way (a later trial moves the joints)
+        message += f"; at the end the bones overlap {worst[0]:.2f} mm at {worst[1].lower()} (tolerance {tol:g} mm)"
     return {
         "case": case.name,
         "converged": bool(result.converged),
-        "message": result.message,
+        "message": message,
         "tmf_N": result.tmf,
         "tmf_history": [{"tmf_N": t, "grf_z_N": g} for t, g in result.history],
         "muscle_forces_N": fm.muscle_forces(result.tmf, case.muscle_scale),
@@ -283,7 +290,7 @@ def case_summary(fm, solver, result, case, cfg: Config, wall: float) -> dict:
         "trusses": trusses,
         "tendons": fm.tendon_table(u),
         "contact_pairs": contact_totals(model),
-        "bone_overlap": _bone_overlap(model, u),
+        "bone_overlap": overlap,
         "support_reactions_N": support,
         "ankle_moment_split_Nm": _moment_split(fm, solver.u, result.tmf, case.muscle_scale),
         "joint_motion": joint_motion(model.nodes, u, fm.landmarks.bone_nodes, frame),
