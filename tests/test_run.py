@@ -9,6 +9,7 @@ import pytest
 from typer.testing import CliRunner
 
 from footfe.cli import app
+from footfe.run import format_case_table
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
@@ -281,3 +282,6 @@ def test_pushoff_bones_do_not_interpenetrate(pushoff_dir):
         assert max(overlap.values()) <= 0.25, overlap
         if max(overlap.values()) > 0.15:
             assert f"at the end the bones overlap {max(overlap.values()):.2f} mm" in s["message"], (s["message"], overlap)
+        # and the end-of-run table says what the message does
+        head = format_case_table(s).splitlines()[0]
+        assert head.startswith(f"case {name}: converged") and ((", but " in head) == ("; " in s["message"])), (head, s["message"])

@@ -580,7 +580,10 @@ def write_plantar_outputs(fm, solver, cdir: Path, cfg: Config, prefix: str = "")
 
 def format_case_table(s: dict) -> str:
     g = s["grf_N"]
-    lines = [f"case {s['case']}: {'converged' if s['converged'] else 'NOT CONVERGED: ' + s['message']}",
+    # a converged case's message is "GRF within ...", then what it did not meet ("; ..."), which the table says too
+    caveats = s["message"].split("; ", 1)[1] if s["converged"] and "; " in s["message"] else ""
+    lines = [f"case {s['case']}: {'converged' if s['converged'] else 'NOT CONVERGED: ' + s['message']}"
+             + (f", but {caveats}" if caveats else ""),
              f"  GRF vertical {g['vertical']:.1f} N (target {s['target_grf_N']:.1f}), AP shear {g['anterior']:.1f} N, "
              f"ML shear {g['lateral']:.1f} N;  TMF {s['tmf_N']:.1f} N",
              "  muscles: " + ", ".join(f"{k} {v:.0f} N" for k, v in s["muscle_forces_N"].items()),
