@@ -285,3 +285,19 @@ def test_pushoff_bones_do_not_interpenetrate(pushoff_dir):
         # and the end-of-run table says what the message does
         head = format_case_table(s).splitlines()[0]
         assert head.startswith(f"case {name}: converged") and ((", but " in head) == ("; " in s["message"])), (head, s["message"])
+
+
+def test_the_case_table_says_what_a_converged_case_did_not_meet():
+    """The end-of-run table's first line: 'converged' alone where the message holds nothing but
+    the GRF's landing, ', but ...' with what follows it where it says more (a tolerance the
+    augmentation could not meet), and the whole message where the case did not converge."""
+    s = {"case": "baseline", "converged": True, "message": "GRF within 1.0% after 2 trial(s)",
+         "grf_N": {"vertical": 622.5, "anterior": 160.0, "lateral": 20.0}, "target_grf_N": 623.1, "tmf_N": 4107.8,
+         "muscle_forces_N": {"gastrocnemius-soleus": 2790.0}, "plantar_regions": {}, "von_mises_metatarsals": {},
+         "metatarsal2_angle_deg": {"initial": 25.0, "loaded": 27.0}, "wall_time_s": 100.0}
+    assert format_case_table(s).splitlines()[0] == "case baseline: converged"
+    s["message"] += "; at the end the bones overlap 0.21 mm at tarsometatarsal5 (tolerance 0.15 mm)"
+    assert format_case_table(s).splitlines()[0] == (
+        "case baseline: converged, but at the end the bones overlap 0.21 mm at tarsometatarsal5 (tolerance 0.15 mm)")
+    s["converged"], s["message"] = False, "GRF target not reached within 8 trials; x"
+    assert format_case_table(s).splitlines()[0] == "case baseline: NOT CONVERGED: GRF target not reached within 8 trials; x"
