@@ -306,10 +306,8 @@ def _update_multipliers(fm, solver, tmf, muscle_scale, augment, n, log, progress
             break
         if done >= n:
             if contact <= 1.0:  # (the contact points' own excess is the caller's to report)
-                for c in augment:
-                    c.augment = False
-                return done, (f"the bones' overlap is {overlap:.2f} x the bone-penetration tolerance at TMF "
-                              f"{tmf:.1f} N after {done} updates")
+                return _frozen(augment, done, f"the bones' overlap is {overlap:.2f} x the bone-penetration tolerance "
+                                              f"at TMF {tmf:.1f} N after {done} updates")
             break
         if contact <= 1.0 and forced_from is not None and overlap > OVERLAP_PROGRESS * forced_from:
             # the contact points' multipliers push only their own nodes: an overlap they do not
@@ -317,11 +315,9 @@ def _update_multipliers(fm, solver, tmf, muscle_scale, augment, n, log, progress
             # partner's articular one). Measured on the coarse push-off (toe flexors off, session
             # 32): 13 forced updates (about 130 iterations) left a cuboid rim node 0.21 mm inside
             # metatarsal 5, 0.56 mm from its articular surface
-            for c in augment:
-                c.augment = False
-            return done, (f"the bones' overlap is {overlap:.2f} x the bone-penetration tolerance at TMF {tmf:.1f} N "
-                          f"({forced_from:.2f} x before the last update): the stop's augmentation does not reach it "
-                          "(it lies where no contact point of the joint is), so the updates stop there")
+            return _frozen(augment, done, f"the bones' overlap is {overlap:.2f} x the bone-penetration tolerance at TMF "
+                                          f"{tmf:.1f} N ({forced_from:.2f} x before the last update): the stop's augmentation "
+                                          "does not reach it (it lies where no contact point of the joint is), so the updates stop there")
         for c in augment:
             c.relaxation, c.force_augment = w, contact <= 1.0
         step = fm.step(f"augmentation {done + 1}", tmf, muscle_scale)
@@ -360,13 +356,19 @@ def _update_multipliers(fm, solver, tmf, muscle_scale, augment, n, log, progress
         else:
             # the state is the last converged one (an equilibrium at this TMF with the multipliers
             # so far): the case goes on from it, the multipliers frozen, and says so
-            for c in augment:
-                c.augment = False
             worst = max(c.max_excess() for c in augment)
-            return done, (f"the bone-penetration tolerance is not met: the augmented-Lagrangian update {done + 1} at TMF "
-                          f"{tmf:.1f} N did not converge even at 1/8 ({summ.message}); the worst penetration is {worst:.2f} x "
-                          "the tolerance, its multipliers frozen there")
+            return _frozen(augment, done, f"the bone-penetration tolerance is not met: the augmented-Lagrangian update {done + 1} at TMF "
+                                          f"{tmf:.1f} N did not converge even at 1/8 ({summ.message}); the worst penetration is {worst:.2f} x "
+                                          "the tolerance, its multipliers frozen there")
     return done, None
+
+
+def _frozen(augment, done: int, why: str) -> tuple[int, str]:
+    """Stop the contacts' multiplier updates (their multipliers stay where they are): the
+    settling's answer when it cannot go on, ``why`` saying what is not met."""
+    for c in augment:
+        c.augment = False
+    return done, why
 
 
 def _landing(points: list[tuple[float, float]], target: float) -> float | None:
