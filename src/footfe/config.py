@@ -74,8 +74,8 @@ class MaterialsConfig(_Strict):
         "penetration or the bones' overlap exceeds this (mm), each contact point's stop multiplier is updated to "
         "its pressure (Uzawa), one update an increment of a step at the same TMF, and the GRF is checked again "
         "(issue 5's check is 0.2 mm); updates the overlap alone asks for stop once one lowers it by less than a "
-        "tenth (it lies where no contact point is), the case's message naming it; null: the plain penalty. Coarse baseline, session 31: 2 updates of 8 "
-        "iterations and a second TMF trial of 4 (the stiffened joints raise the GRF 628 -> 635 N); worst "
+        "tenth (it lies where no contact point is), the case's message naming it; null: the plain penalty. "
+        "Coarse baseline, session 31: 2 updates of 8 iterations and a second TMF trial of 4 (the stiffened joints raise the GRF 628 -> 635 N); worst "
         "penetration 0.06 mm, overlap 0.14 mm"))
     joint_two_pass: bool = Field(False, description=(
         "joint contact both ways round (balanced two-pass: each bone's surface nodes kept out of the other, each on "

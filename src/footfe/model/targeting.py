@@ -245,11 +245,13 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
             if augment and max(c.max_excess() for c in augment) > 1.0:
                 warning = (f"the bone-penetration tolerance is not met after {max_updates} updates: the worst "
                            f"penetration is {max(c.max_excess() for c in augment):.2f} x the tolerance")
-            elif watched and not augment and max(c.max_excess() for c in watched) > 1.0:
+            elif watched and not augment:
                 # the updates stopped (a message above says why) and a later trial moved the joints
                 # with the multipliers frozen (the standard push-off, session 32: TMT5 0.166 mm)
-                warning = "; ".join(w for w in (warning, f"the worst bone penetration is {max(c.max_excess() for c in watched):.2f} "
-                                                         "x the tolerance at the end (its updates stopped before)") if w)
+                left = max(c.max_excess() for c in watched)
+                if left > 1.0:
+                    warning = "; ".join(w for w in (warning, f"the worst bone penetration is {left:.2f} x the tolerance "
+                                                             "at the end (its updates stopped before)") if w)
             return TargetingResult(reached, grf, True, hist[1:], f"GRF within {rel_tol:.1%} after {k} trial(s)" + (f"; {warning}" if warning else ""))
         (t0, g0), (t1, g1) = points[-2], points[-1]
         if g1 <= 0:
