@@ -636,6 +636,55 @@ def test_augmented_bone_stop_meets_its_penetration_tolerance_at_the_same_load(ro
     assert 0.0 <= pen[True] <= 0.01 + 1e-9, pen
 
 
+def test_an_update_refusing_a_converged_iterate_is_solved_in_the_next_iteration():
+    """After an augmented-Lagrangian update refuses a converged iterate, the next iteration solves
+    the updated problem's residual at that iterate: on the linear bone stop each update costs one
+    iteration (the plain law's two before it, then 1e-10 N -> update -> 1e-12 N), none a step cut
+    to s ~ 0 for the old problem's ~0 residual (before session 33: 5 iterations an update)."""
+    import dataclasses
+
+    from footfe.contact.verification import joint_model, solve_with_state
+
+    law = ElasticFoundation(1.01, thickness=0.5, stop_stiffness=100.0, augmented=True, penetration_tol=0.01)
+    m = joint_model(gap0=0.5, gap1=0.5, force=30.0, law=law)
+    sol, (st,) = solve_with_state(m, SolverOptions(residual_tol=1e-6, displacement_tol=1e-6))
+    assert sol.converged
+    updated = [h for h in sol.history if h.converged and h.iterations > 3]
+    assert len(updated) >= 5
+    for h in updated:
+        assert h.iterations == 4 and min(h.line_steps) == 1.0, (h.iterations, h.line_steps, h.residuals)
+        assert h.residuals[1] < 1e-8 and h.residuals[2] > 1e-3 * h.residuals[0] and h.residuals[3] < 1e-9
+    assert float(np.max(-st.copen[np.isfinite(st.copen)])) <= 0.01 + 1e-9
+
+
+def test_an_update_on_begin_is_the_update_at_the_converged_iterate():
+    """``update_on_begin`` (the push-off's settling) makes, as the increment begins, the update that
+    the converged iterate's refusal would make (same multipliers), and no second one in that
+    increment."""
+    import dataclasses
+
+    from footfe.contact.nts import NodeToSurface
+    from footfe.contact.verification import joint_model
+
+    law = ElasticFoundation(1.01, thickness=0.5, stop_stiffness=100.0, penetration_tol=0.01)
+    m = joint_model(gap0=0.5, gap1=0.5, force=30.0, law=law)
+    sol = solve(m, SolverOptions(residual_tol=1e-8, displacement_tol=1e-8))
+    assert sol.converged
+    u = sol.u.ravel()
+    pair = dataclasses.replace(m.contact_pairs[0], interaction=Interaction("J", dataclasses.replace(law, augmented=True)))
+    at_refusal, on_begin = NodeToSurface(m, pair), NodeToSurface(m, pair)
+    at_refusal.begin_increment(u)
+    at_refusal.evaluate(u, True)
+    assert "augmented-Lagrangian update 1" in at_refusal.check_iteration()
+    on_begin.update_on_begin = True
+    on_begin.begin_increment(u)
+    assert on_begin.lam.max() > 25.0  # the stop's share of the 30 MPa
+    np.testing.assert_allclose(on_begin.lam, at_refusal.lam, rtol=1e-12, atol=1e-12)
+    on_begin.evaluate(u, True)
+    refusal = on_begin.check_iteration()  # (this fresh contact's points all closed since its start)
+    assert getattr(refusal, "status_only", False) and "update" not in refusal
+
+
 def test_augmented_stop_needs_a_stop():
     with pytest.raises(ModelError, match="stop_stiffness"):
         ElasticFoundation(1.01, augmented=True)

@@ -485,6 +485,9 @@ class NodeToSurface:
         #: set by a caller whose steps keep the load (footfe.model.targeting._settle): a retry then
         #: starts from the converged increment's facets instead of renewing them
         self.hold_on_retry = False
+        #: set by a caller whose increments only update the multipliers (the same load and state:
+        #: footfe.model.targeting._settle): the update is made as the increment begins
+        self.update_on_begin = False
         self._small_conv, self._off_conv = self.small, self.off
         self._start_tri, self._start_bary = self.anchor_tri.copy(), self.anchor_bary.copy()
         self._status_check = self.status_conv.copy()
@@ -718,18 +721,25 @@ class NodeToSurface:
         self.lam = self.lam_conv.copy()
         self._n_aug = 0
         self._status_check = self.status_conv.copy()
-        if self.friction is None:
-            return
-        x = self.model.nodes + np.asarray(u_conv).reshape(-1, 3)
-        pr = self._project(x)
-        keep = self.status_conv > 0
-        if self.plane is None:
-            self._start_tri = np.where(keep, self.anchor_tri, pr.tri)
-            self._start_bary = np.where(keep[:, None], self.anchor_bary, pr.bary)
-        else:
-            here = self._points(x) - pr.gap[:, None] * pr.normal
-            self._start_tri = np.zeros(self.n_points, np.int64)
-            self._start_bary = np.where(keep[:, None], self.anchor_bary, here)
+        if self.friction is not None:
+            x = self.model.nodes + np.asarray(u_conv).reshape(-1, 3)
+            pr = self._project(x)
+            keep = self.status_conv > 0
+            if self.plane is None:
+                self._start_tri = np.where(keep, self.anchor_tri, pr.tri)
+                self._start_bary = np.where(keep[:, None], self.anchor_bary, pr.bary)
+            else:
+                here = self._points(x) - pr.gap[:, None] * pr.normal
+                self._start_tri = np.zeros(self.n_points, np.int64)
+                self._start_bary = np.where(keep[:, None], self.anchor_bary, here)
+        if self.update_on_begin and self.augment:
+            # the increment's one update, from the converged state with this increment's facets:
+            # Newton then converges once to both (updated at the converged iterate, as ABAQUS
+            # does, each of the push-off's updates re-converged the renewed facets first and the
+            # update after: 8-9 iterations an update on the coarse foot, 9-12 at standard)
+            self._evaluate(np.asarray(u_conv), False)
+            self._uzawa_update(self._last)
+            self._n_aug = self.law.max_augmentations
 
     def accept_increment(self, u):
         self._accepted = True
@@ -853,17 +863,10 @@ class NodeToSurface:
     def check_iteration(self):
         if self._last is None:
             return None
-        last = self._last
-        p, status = last["p"], last["status"]
         if self.augment:
-            worst = self._excess(last)
-            if (worst > 1.0 or (self.force_augment and worst > 0.0)) and self._n_aug < self.law.max_augmentations:
-                closed = status > 0
-                self._n_aug += 1
-                k = self.k_pen if isinstance(self.law, Hard) else None
-                full = np.where(closed, self.law.multiplier(last["h"], self.t_c, self.lam, k=k), 0.0)
-                self.lam = self.lam + self.relaxation * (full - self.lam)
-                return f"contact pair {self.pair.name!r}: augmented-Lagrangian update {self._n_aug} (penetration {worst:.2g} x tolerance)"
+            update = self._uzawa_update(self._last)
+            if update is not None:
+                return update
         # CalculiX's rule (checkconvergence: the contact set must be stable): a point that opened or
         # closed refuses convergence; one that only changed between stick and slip does not, the
         # residual being exact either way (measured on bench_contact: 3 of 42 iterations)
@@ -871,6 +874,19 @@ class NodeToSurface:
         if changed:
             return StatusChange(f"contact pair {self.pair.name!r}: {changed} contact point(s) opened or closed in the last iteration")
         return None
+
+    def _uzawa_update(self, last) -> str | None:
+        """The multipliers' augmented-Lagrangian (Uzawa) update from the evaluation ``last``, if
+        its penetration asks for one and this increment has one left; what it did, or None."""
+        worst = self._excess(last)
+        if not ((worst > 1.0 or (self.force_augment and worst > 0.0)) and self._n_aug < self.law.max_augmentations):
+            return None
+        closed = last["status"] > 0
+        self._n_aug += 1
+        k = self.k_pen if isinstance(self.law, Hard) else None
+        full = np.where(closed, self.law.multiplier(last["h"], self.t_c, self.lam, k=k), 0.0)
+        self.lam = self.lam + self.relaxation * (full - self.lam)
+        return f"contact pair {self.pair.name!r}: augmented-Lagrangian update {self._n_aug} (penetration {worst:.2g} x tolerance)"
 
     def _excess(self, last) -> float:
         if last is None or not hasattr(self.law, "excess") or not len(last["p"]):
@@ -1012,6 +1028,7 @@ class TwoPass:
     force_augment = _on_both_passes("force_augment")
     relaxation = _on_both_passes("relaxation")
     hold_on_retry = _on_both_passes("hold_on_retry")
+    update_on_begin = _on_both_passes("update_on_begin")
 
     def max_excess(self) -> float:
         return max(c.max_excess() for c in self.passes)

@@ -861,6 +861,7 @@ def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt,
         # is under C_n Du the increment has converged (measured on bench_contact: 2 of 43 iterations)
         c_next = c_max * r_max / rec.residuals[-2] if it > 1 and 0 < r_max < rec.residuals[-2] else np.inf
         small_c = min(c_max, c_next) <= opt.displacement_tol * max(du_max, 1e-300)
+        refused_update = False
         if (res_ok and (small_c or settled)) or r_max <= 1e-13 * max(q, 1e-300) or (q == 0 and r_max == 0):
             refusal = system.refusal()
             # the residual is exact whatever the contact status (penalty laws are continuous), so a
@@ -882,6 +883,17 @@ def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt,
                 rec.converged = True
                 system.hook("accept_increment", u)
                 return u, True, f_int
+            refused_update = refusal is not None and not status_only
+        if refused_update:
+            # the refusal changed the problem (an augmented multiplier): R is the old problem's
+            # residual, ~0, and a direction solved for it wasted an iteration (a linear solve and
+            # the line search's tangents cutting the step to s ~ 0: every update of the coarse
+            # push-off, session 33). The new problem's residual and tangent at u instead; the
+            # status it gives the contact points is the next iteration's reference, and its
+            # residual the divergence check's
+            f_int, K_now = system(u, tangent=not qn)
+            K, reform = (K, True) if qn else (K_now, reform)
+            R = f_ext - f_int
         # an iteration in which contact points changed status is, as ABAQUS's severe-discontinuity
         # iterations, not an equilibrium iteration: its residual neither counts towards divergence
         # nor becomes the reference (measured on the foot near 2 kN: stick/slip changes made
@@ -893,6 +905,8 @@ def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt,
         elif not changed:
             grow = grow + 1 if r_max > prev_r else 0
             prev_r = r_max
+        if refused_update:
+            prev_r, grow = np.inf, 0
         if grow >= opt.divergence_checks and it >= 4:
             rec.reason = f"iteration {it}: residual diverging ({r_max:.3g} N); {_where_residual(system, rec)}"
             return u_conv, False, None
