@@ -84,3 +84,71 @@ def test_element_order_does_not_change_the_assembly_and_an_inversion_names_its_o
     with pytest.raises(InvertedElementsError) as err:
         Assembler(model, n_threads=1).assemble(v.ravel())
     assert sorted(err.value.labels) == sorted((100 + perm)[inverted].tolist()) and inverted.sum() >= 1
+
+
+def _spread_model():
+    """A box with two trusses whose ends spread over node patches (uniform weights, one row padded)."""
+    nodes, tets = box_tets((2.0, 1.0, 1.0), (2, 1, 1))
+    nodes = distort_interior(nodes, 0.05)
+    n = len(nodes)
+    el = np.array([[0, 1, 3, n - 1, n - 2, n - 3], [2, 5, 9, 10, 2, 2]])
+    w = np.array([[-1 / 3, -1 / 3, -1 / 3, 1 / 3, 1 / 3, 1 / 3], [-0.5, -0.5, 0.5, 0.5, 0.0, 0.0]])
+    trusses = TrussBlock("lig", el, TrussElastic(260.0, 0.4, no_compression=False), 18.4, weights=w)
+    return Model(nodes, [SolidBlock("s", tets, LinearElastic(7300.0, 0.3))], truss_blocks=[trusses])
+
+
+def test_spread_truss_tangent_matches_central_difference_and_its_energy():
+    """Trusses with patch ends (TrussBlock.weights): K is the central difference of f, and f the
+    central difference of the energy, at a large deformation."""
+    model = _spread_model()
+    only = Model(model.nodes, [], truss_blocks=model.truss_blocks, check_unreferenced=False)
+    rng = np.random.default_rng(3)
+    X = model.nodes
+    u = (X @ np.array([[0.25, 0.1, 0.0], [0.0, -0.15, 0.05], [0.1, 0.0, -0.2]]).T + 0.02 * rng.standard_normal(X.shape)).ravel()
+    asm = Assembler(only, n_threads=1)
+    f, K, W = asm.assemble(u, energy=True)
+    K = K.toarray()
+    h = 1e-6
+    Kfd, ffd = np.empty_like(K), np.empty_like(f)
+    for j in range(len(u)):
+        e = np.zeros_like(u)
+        e[j] = h
+        fp, _, Wp = asm.assemble(u + e, tangent=False, energy=True)
+        fm, _, Wm = asm.assemble(u - e, tangent=False, energy=True)
+        Kfd[:, j] = (fp - fm) / (2 * h)
+        ffd[j] = (Wp - Wm) / (2 * h)
+    assert np.abs(K).max() > 0 and np.abs(K - Kfd).max() <= 1e-6 * np.abs(K).max()
+    assert np.abs(f - ffd).max() <= 1e-6 * np.abs(f).max()
+    assert np.abs(K - K.T).max() <= 1e-12 * np.abs(K).max()
+
+
+def test_spread_truss_pulls_its_patches_as_the_bar_between_their_centroids():
+    """Against the 2-node bar's closed form N = E A (L - L0) / L0 between the patches' centroids:
+    a rigid motion of each patch gives each end that force, shared evenly by its nodes, with no
+    moment about its centroid."""
+    full = _spread_model().truss_blocks[0]
+    b = TrussBlock("lig", full.elements[:1], full.material, full.area, weights=full.weights[:1])
+    X = _spread_model().nodes
+    a_nodes, b_nodes = b.elements[0, :3], b.elements[0, 3:]
+    u = np.zeros_like(X)
+    u[b_nodes] = [0.3, -0.1, 0.2]  # the second patch translated, the first fixed
+    f = Assembler(Model(X, [], truss_blocks=[b], check_unreferenced=False), n_threads=1).assemble(
+        u.ravel(), tangent=False)[0].reshape(-1, 3)
+    ca, cb = X[a_nodes].mean(0), X[b_nodes].mean(0)
+    L0 = np.linalg.norm(cb - ca)
+    d = cb + u[b_nodes[0]] - ca
+    L = np.linalg.norm(d)
+    N = 260.0 * 18.4 * (L - L0) / L0
+    np.testing.assert_allclose(f[b_nodes], np.tile(N * d / L / 3, (3, 1)), rtol=1e-10)
+    np.testing.assert_allclose(f[a_nodes], np.tile(-N * d / L / 3, (3, 1)), rtol=1e-10)
+    x_b = X[b_nodes] + u[b_nodes]
+    assert np.abs(np.cross(x_b - x_b.mean(0), f[b_nodes]).sum(0)).max() <= 1e-9 * abs(N)
+
+
+def test_spread_truss_weights_are_checked():
+    from footfe.errors import ModelError
+
+    with pytest.raises(ModelError, match="end weights sum to"):
+        TrussBlock("lig", [[0, 1, 2]], TrussElastic(260.0), 18.4, weights=[[-0.5, -0.4, 1.0]])
+    with pytest.raises(ModelError, match="weights need the elements' shape"):
+        TrussBlock("lig", [[0, 1, 2]], TrussElastic(260.0), 18.4, weights=[[-1.0, 1.0]])

@@ -114,7 +114,7 @@ def test_anatomy_placed_and_loads_shared_by_pcsa(foot_model, posed):
     foot = posed[1]
     m = fm.model
     assert fm.info["ligament_elements"] >= 0.85 * atlas.n_ligament_elements()
-    lig = [b for b in m.truss_blocks if b.name == "LIGAMENTS"][0].elements
+    lig = [b for b in m.truss_blocks if b.name == "LIGAMENTS"][0].end_nodes  # (each patch's own attachment node)
     length = np.linalg.norm(m.nodes[lig[:, 1]] - m.nodes[lig[:, 0]], axis=1)
     assert length.min() >= atlas.LIGAMENT_MIN_LENGTH - 1e-9   # none just bridges a joint space
     names = [b.name for b in m.truss_blocks]
@@ -301,7 +301,7 @@ def test_interphalangeal_joints_get_collaterals_and_a_plantar_plate(foot_model, 
     fm, pad = foot_model
     m, lm = fm.model, fm.landmarks
     assert len(atlas.INTERPHALANGEAL_LIGAMENTS) == 27 and atlas.n_ligament_elements(True) == 161
-    lig = next(t for t in m.truss_blocks if t.name == "LIGAMENTS").elements
+    lig = next(t for t in m.truss_blocks if t.name == "LIGAMENTS").end_nodes
     x = m.nodes
     for spec in atlas.INTERPHALANGEAL_LIGAMENTS:
         e = lig[fm.cables[spec.name]]
@@ -335,8 +335,47 @@ def test_ankle_ligaments_arise_from_the_malleoli(foot_model):
         if spec.region != "ankle":
             continue
         assert spec.origin in ("medial_malleolus", "lateral_malleolus"), spec.name
-        e = lig.elements[fm.cables[spec.name]]
+        e = lig.end_nodes[fm.cables[spec.name]]
         assert len(e) == spec.bundles, spec.name
         assert np.isin(e[:, 0], lm.bone_nodes[spec.bone_a]).all() and np.isin(e[:, 1], lm.bone_nodes[spec.bone_b]).all()
         assert (np.linalg.norm(m.nodes[e[:, 0]] - lm[spec.origin], axis=1) <= atlas.ORIGIN_RADIUS + 1e-9).all(), spec.name
         assert (np.linalg.norm(m.nodes[e[:, 1]] - m.nodes[e[:, 0]], axis=1) >= atlas.LIGAMENT_MIN_LENGTH - 1e-9).all()
+
+
+def test_ligaments_fascia_and_tendons_bear_on_patches_of_their_bones(foot_model, posed):
+    """loading.attachment_footprint (1): each ligament truss and fascia band end is a patch of its
+    bone's surface nodes within sqrt(A / pi) of its attachment node (at least 3 nodes), uniform
+    weights summing to 1 at each end; the tendons' via points and insertions likewise (2.0 mm).
+    At 0 the trusses are 2-node and the tendons bear on single nodes."""
+    from footfe.model.build import PATCH_MIN_NODES, build_foot_model
+
+    fm, pad = foot_model
+    m, lm = fm.model, fm.landmarks
+    bone_of = {int(n): b for b in L.BONES for n in lm.bone_nodes[b]}
+    x = m.nodes
+    sizes = []
+    for t in m.truss_blocks:
+        radius = np.sqrt(t.area / np.pi)
+        assert t.weights is not None, t.name
+        for el, w in zip(t.elements, t.weights):
+            for end in (w < 0, w > 0):
+                nodes = el[end]
+                sizes.append(len(nodes))
+                assert np.allclose(np.abs(w[end]), 1.0 / len(nodes)), t.name
+                assert len({bone_of[int(n)] for n in nodes}) == 1, t.name
+                d = np.linalg.norm(x[nodes] - x[nodes[0]], axis=1)
+                assert len(nodes) == PATCH_MIN_NODES or d.max() <= radius + 1e-9, t.name
+                # every surface node of that bone within the disc is in the patch
+                bone = lm.bone_nodes[bone_of[int(nodes[0])]]
+                inside = bone[np.linalg.norm(x[bone] - x[nodes[0]], axis=1) <= radius]
+                assert np.isin(inside, nodes).all(), t.name
+    assert min(sizes) >= PATCH_MIN_NODES and np.median(sizes) >= 3
+    assert len(fm.tendon_patches) >= 15
+    for node, (nodes, w) in fm.tendon_patches.items():
+        assert nodes[0] == node and np.isclose(w.sum(), 1.0) and len({bone_of[int(n)] for n in nodes}) == 1
+        assert len(nodes) == PATCH_MIN_NODES or np.linalg.norm(x[nodes] - x[node], axis=1).max() <= np.sqrt(atlas.TENDON_AREA / np.pi) + 1e-9
+    cfg = Config()
+    cfg.loading.attachment_footprint = 0.0
+    point = build_foot_model(posed[1], pad, cfg)
+    assert all(t.weights is None and t.elements.shape[1] == 2 for t in point.model.truss_blocks) and not point.tendon_patches
+    np.testing.assert_array_equal(point.model.truss_blocks[0].elements, m.truss_blocks[0].end_nodes)

@@ -50,3 +50,33 @@ def test_muscle_force_reaches_the_insertion_round_a_pulley():
     assert rf[2] == pytest.approx([F, 0, 0], abs=1e-6 * F)
     # a slack cable (its end pushed 1 mm towards the pulley) carries nothing
     assert cs.tensions(np.r_[0, 0, -1.0, np.zeros(6)])[0][0] == 0.0
+
+
+def test_cable_points_spread_over_patches_keep_the_tangent_and_the_force():
+    """Path nodes whose point is a patch's weighted mean (``patches``): the tangent is still the
+    central difference of the forces, and each patch carries the force the point would, split
+    by its weights (same resultant as the same cable on the patches' means as nodes)."""
+    rng = np.random.default_rng(5)
+    X = rng.normal(size=(9, 3)) * 10
+    law = TrussElastic(450.0, smoothing=1e-3)
+    patches = {1: ([1, 6, 7], [0.5, 0.25, 0.25]), 3: ([3, 8], [0.5, 0.5])}
+    cables = [SlidingCable("a", np.array([0, 1, 2, 3]), law, 12.5), SlidingCable("b", np.array([0, 1, 4, 5]), law, 3.0)]
+    cs = CableSet(cables, X, patches)
+    u = rng.normal(size=27) * 0.3
+    f, K, sym = cs.evaluate(u, True)
+    h = 1e-6
+    Kfd = np.column_stack([(cs.evaluate(u + h * e, False)[0] - cs.evaluate(u - h * e, False)[0]) / (2 * h) for e in np.eye(27)])
+    assert sym and np.abs(K.toarray() - Kfd).max() <= 1e-6 * np.abs(Kfd).max()
+    # the same cables with their points as nodes at the patches' means
+    x = X + u.reshape(-1, 3)
+    Xm, um = X.copy(), u.reshape(-1, 3).copy()
+    for node, (nodes, w) in patches.items():
+        Xm[node] = np.average(X[nodes], axis=0, weights=w)
+        um[node] = np.average(x[nodes], axis=0, weights=w) - Xm[node]
+    fm = CableSet(cables, Xm).evaluate(um.ravel(), False)[0].reshape(-1, 3)
+    f3 = f.reshape(-1, 3)
+    for node, (nodes, w) in patches.items():
+        np.testing.assert_allclose(f3[nodes], np.outer(w, fm[node]), rtol=1e-9, atol=1e-12)
+    others = [0, 2, 4, 5]
+    np.testing.assert_allclose(f3[others], fm[others], rtol=1e-9)
+    np.testing.assert_allclose(cs.lengths(u), CableSet(cables, Xm).lengths(um.ravel()), rtol=1e-12)

@@ -167,3 +167,20 @@ def test_solution_technique_is_read_per_step_written_for_abaqus_and_solved_with(
     assert sol.converged and plain.converged
     assert np.allclose(sol.u, plain.u, rtol=0, atol=1e-4 * np.abs(plain.u).max())
     assert n_qn < sum(r.iterations for r in recs), (n_qn, [r.iterations for r in recs])
+
+
+def test_trusses_with_patch_ends_are_refused_by_the_writer_by_name(tmp_path):
+    """A truss whose ends spread over node patches (TrussBlock.weights) has no T3D2 line of its
+    own; the writer names the block and the config switch instead of writing a different model."""
+    from footfe.errors import InpError
+    from footfe.materials import LinearElastic, TrussElastic
+    from footfe.model.inp import write_inp
+    from footfe.model.model import Model, SolidBlock, TrussBlock
+    from footfe.verification.box import box_tets
+
+    nodes, tets = box_tets((2.0, 1.0, 1.0), (2, 1, 1))
+    lig = TrussBlock("LIGAMENTS", [[0, 1, 5]], TrussElastic(260.0), 18.4, weights=[[-0.5, -0.5, 1.0]])
+    model = Model(nodes, [SolidBlock("s", tets, LinearElastic(7300.0, 0.3))], truss_blocks=[lig])
+    with pytest.raises(InpError, match="LIGAMENTS.*attachment_footprint: 0"):
+        write_inp(model, tmp_path / "m.inp")
+    assert not (tmp_path / "m.inp").exists()

@@ -353,6 +353,9 @@ def test_the_landed_state_is_settled_by_augmentation_then_checked_again():
     assert len(settle) == 3
     assert r.history[-1][0] == pytest.approx(r.history[-2][0]) and abs(r.grf[2] - 1.0) <= 0.01
     assert any(m.startswith("settled:") and "0.74 x its tolerance" in m for m in msgs), msgs
+    # each update says what asked for it
+    assert [m for m in msgs if m.startswith("augmentation ")] == [
+        f"augmentation {k}: the worst joint penetration is {e:.2f} x its tolerance" for k, e in ((1, 20.0), (2, 20 / 3), (3, 20 / 9))]
     # updates happen only once the search has landed
     assert [x.step for x in recs[-3:]] == ["augmentation 1", "augmentation 2", "augmentation 3"]
     assert not any(x.step.startswith("augmentation") for x in recs[:-3])

@@ -74,6 +74,8 @@ class FootModel:
     info: dict = field(default_factory=dict)
     initial_increment: float = 0.25  # first increment of each loading step (fraction)
     tendons: list = field(default_factory=list)  # SlidingCable per extrinsic tendon (slip)
+    #: the tendons' bone points spread over surface patches, {node: (patch nodes, weights)} (CableSet)
+    tendon_patches: dict = field(default_factory=dict)
     _cable_set: CableSet | None = field(default=None, init=False, repr=False)
 
     def contributions(self) -> list:
@@ -82,7 +84,7 @@ class FootModel:
         if not self.tendons:
             return []
         if self._cable_set is None:
-            self._cable_set = CableSet(self.tendons, self.model.nodes)
+            self._cable_set = CableSet(self.tendons, self.model.nodes, self.tendon_patches)
         return [self._cable_set]
 
     def tendon_table(self, u: np.ndarray) -> dict[str, dict]:
@@ -290,6 +292,38 @@ def place_ligament(nodes, lm: Landmarks, lig: atlas.Ligament,
     return pairs
 
 
+#: the fewest nodes an attachment patch spreads its force over (a triangle of the surface), however
+#: few its disc holds on a coarse mesh
+PATCH_MIN_NODES = 3
+
+
+def attachment_patch(nodes: np.ndarray, bone_nodes: np.ndarray, node: int, radius: float) -> np.ndarray:
+    """The bone-surface nodes within ``radius`` mm of the attachment ``node`` (it first), at least
+    the PATCH_MIN_NODES nearest: where a truss's end spreads its force (TrussBlock.weights)."""
+    others = bone_nodes[bone_nodes != node]
+    d = np.linalg.norm(nodes[others] - nodes[node], axis=1)
+    k = max(PATCH_MIN_NODES - 1, int((d <= radius).sum()))
+    return np.concatenate(([node], others[np.argsort(d, kind="stable")[:k]])).astype(np.int64)
+
+
+def spread_trusses(nodes: np.ndarray, pairs: list[tuple[int, int]], bones: list[tuple[np.ndarray, np.ndarray]],
+                   radius: float) -> tuple[np.ndarray, np.ndarray | None]:
+    """(elements, weights) of trusses between the node ``pairs`` whose ends spread over their
+    bones' surface patches of ``radius`` mm (``bones``: the two ends' candidate surface nodes per
+    truss), uniform weights on each end, rows padded with their first node at weight 0;
+    ``radius`` 0: the 2-node trusses themselves (weights None)."""
+    if radius <= 0:
+        return np.array(pairs, np.int64).reshape(-1, 2), None
+    rows = []
+    for (a, b), (bone_a, bone_b) in zip(pairs, bones):
+        pa, pb = attachment_patch(nodes, bone_a, a, radius), attachment_patch(nodes, bone_b, b, radius)
+        rows.append((np.concatenate([pa, pb]), np.concatenate([np.full(len(pa), -1.0 / len(pa)), np.full(len(pb), 1.0 / len(pb))])))
+    k = max(len(r[0]) for r in rows)
+    el = np.array([np.concatenate([e, np.full(k - len(e), e[0])]) for e, _ in rows], np.int64)
+    w = np.array([np.concatenate([c, np.zeros(k - len(c))]) for _, c in rows])
+    return el, w
+
+
 def _snap(nodes, candidates: np.ndarray, point: np.ndarray) -> int:
     return int(candidates[np.argmin(np.linalg.norm(nodes[candidates] - point, axis=1))])
 
@@ -491,15 +525,25 @@ def build_foot_model(foot, pad, cfg: Config) -> FootModel:
     elsets = {name: [("BONE", np.flatnonzero(lab[bone_rows] == i))] for i, name in enumerate(L.BONES, start=1)}
 
     # ---- trusses: ligaments, plantar fascia, tendon cables
-    lig_pairs, lig_names = [], []
+    # each end spreads its force over a disc of attachment_footprint x the member's cross-section
+    # (ABAQUS's distributing coupling): at a single node the point force's stress is the mesh's,
+    # not the bone's (metatarsal 5's von Mises peak 1063 MPa coarse, 3.0 GPa at standard)
+    footprint = cfg.loading.attachment_footprint
+
+    def disc(area: float) -> float:
+        return float(np.sqrt(footprint * area / np.pi))
+
+    lig_pairs, lig_names, lig_bones = [], [], []
     for lig in atlas.LIGAMENTS + (atlas.INTERPHALANGEAL_LIGAMENTS if cfg.loading.interphalangeal_ligaments else ()):
         pairs = place_ligament(nodes, lm, lig)
         lig_pairs += pairs
         lig_names += [lig.name] * len(pairs)
+        lig_bones += [(lm.bone_nodes[lig.bone_a], lm.bone_nodes[lig.bone_b])] * len(pairs)
     trusses = []
     cables: dict[str, list[int]] = {}
     if lig_pairs:
-        trusses.append(TrussBlock("LIGAMENTS", np.array(lig_pairs), material_from_dict(mats.ligament), atlas.LIGAMENT_AREA))
+        el, w = spread_trusses(nodes, lig_pairs, lig_bones, disc(atlas.LIGAMENT_AREA))
+        trusses.append(TrussBlock("LIGAMENTS", el, material_from_dict(mats.ligament), atlas.LIGAMENT_AREA, weights=w))
         for i, n in enumerate(lig_names):
             cables.setdefault(n, []).append(i)
     calc_nodes = lm.bone_nodes["calcaneus"]
@@ -507,9 +551,11 @@ def build_foot_model(foot, pad, cfg: Config) -> FootModel:
     near = calc_nodes[np.argsort(np.linalg.norm(nodes[calc_nodes] - origin, axis=1))[:25]]
     fan_origin = near[_spread(nodes[near], 5)]
     for k in range(1, 6):
-        ins = _snap(nodes, lm.bone_nodes[f"proximal_phalanx{k}"], lm[f"PP{k}_base_plantar"])
+        phalanx = lm.bone_nodes[f"proximal_phalanx{k}"]
+        ins = _snap(nodes, phalanx, lm[f"PP{k}_base_plantar"])
         area = atlas.FASCIA_TOTAL_AREA * atlas.FASCIA_BAND_SHARES[k - 1]
-        trusses.append(TrussBlock(f"FASCIA{k}", np.array([[int(fan_origin[k - 1]), ins]]), material_from_dict(mats.fascia), area))
+        el, w = spread_trusses(nodes, [(int(fan_origin[k - 1]), ins)], [(calc_nodes, phalanx)], disc(area))
+        trusses.append(TrussBlock(f"FASCIA{k}", el, material_from_dict(mats.fascia), area, weights=w))
     foot_bone_nodes = np.concatenate([lm.bone_nodes[b] for b in L.BONES if b not in L.CUT_BONES])
     muscles: list[MuscleLoad] = []
     shares = atlas.muscle_shares(cfg.loading.muscle_shares)
@@ -553,6 +599,15 @@ def build_foot_model(foot, pad, cfg: Config) -> FootModel:
             tendons.append(SlidingCable(key if len(slips) == 1 else f"{key}_{k + 1}", np.array(path),
                                         tendon_material, atlas.TENDON_AREA / len(slips)))
         muscles.append(MuscleLoad(name, np.array([end]), d, shares[name]))
+    # the tendons' via points and insertions press and pull their bones over a patch too
+    tendon_patches = {}
+    if footprint > 0:
+        owner = {int(n): b for b in L.BONES for n in lm.bone_nodes[b]}
+        for cab in tendons:
+            for node in cab.path[1:]:  # (the free muscle end is no bone's)
+                if int(node) not in tendon_patches:
+                    patch = attachment_patch(nodes, lm.bone_nodes[owner[int(node)]], int(node), disc(atlas.TENDON_AREA))
+                    tendon_patches[int(node)] = (patch, np.full(len(patch), 1.0 / len(patch)))
     nodes = np.vstack([nodes, np.array(ends).reshape(-1, 3)])
 
     # ---- Achilles: force over the 30 proximal nodes, along the tendon axis
@@ -626,4 +681,4 @@ def build_foot_model(foot, pad, cfg: Config) -> FootModel:
     info = {"ligament_elements": len(lig_pairs), "joint_bridging_tets_removed": int(bridges.sum()), "achilles_glide_nodes": len(split), "contact_pairs": len(pairs), "nodes": len(nodes),
             "tets": {b.name: len(b.elements) for b in blocks}, "foot_length_mm": foot_length}
     info["tendons"] = {c.name: len(c.path) - 2 for c in tendons}  # via points per tendon (slip)
-    return FootModel(model, lm, muscles, ground, fixed, cables, info, tendons=tendons)
+    return FootModel(model, lm, muscles, ground, fixed, cables, info, tendons=tendons, tendon_patches=tendon_patches)

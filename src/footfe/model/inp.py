@@ -511,6 +511,11 @@ def write_inp(model: Model, path: str | Path, dialect: str = "abaqus", node_prin
     for b in model.solid_blocks:
         out.append(f"*ELEMENT, TYPE=C3D4, ELSET={b.name}")
         out += [", ".join(map(str, [e, *lab[c]])) for e, c in zip(b.labels, b.elements)]
+    spread = [b.name for b in model.truss_blocks if b.weights is not None]
+    if spread:
+        raise InpError(f"truss block(s) {', '.join(spread)} have ends spread over node patches (a distributing coupling), "
+                       "which this writer does not write; build the model with point ends "
+                       "(loading.attachment_footprint: 0) to export it")
     for b in model.truss_blocks:
         tension_only = getattr(b.material, "no_compression", False)
         etype = "SPRINGA" if dialect == "calculix" and tension_only else "T3D2"
@@ -585,8 +590,7 @@ def _springa_lines(model: Model, b: TrussBlock) -> list[str]:
     """CalculiX stand-in for a tension-only truss: one SPRINGA set per element with a nonlinear
     force-elongation table: slope E A / L0 in tension, 1e-6 of it in compression (a slack member
     must not leave a node without stiffness)."""
-    X = model.nodes
-    L0 = np.linalg.norm(X[b.elements[:, 1]] - X[b.elements[:, 0]], axis=1)
+    L0 = np.linalg.norm(b.chord(model.nodes), axis=1)
     lines: list[str] = []
     for lab, l0 in zip(b.labels, L0):
         k = b.material.E * b.area / l0

@@ -83,7 +83,22 @@ class SolidBlock:
 
 @dataclass(frozen=True, eq=False)
 class TrussBlock:
-    """2-node trusses (ABAQUS T3D2) of one material and cross-section ``area`` (mm^2)."""
+    """Trusses of one material and cross-section ``area`` (mm^2): 2-node (ABAQUS T3D2), or with
+    each end spread over a patch of nodes (a T3D2 between two reference nodes, each tied to its
+    patch by ABAQUS's *COUPLING, *DISTRIBUTING, WEIGHTING METHOD=UNIFORM).
+
+    ``weights`` (m, k), with ``elements`` (m, k): the element's chord is
+    x_b - x_a = sum_i weights_i x_i, negative weights (summing to -1) on its first end's nodes and
+    positive ones (summing to 1) on its second's; a weight of 0 pads a shorter patch. Its axial
+    force N then pulls node i by -weights_i N n: each end's share of the force spread over its patch
+    with the same resultant and no moment about the patch's centroid. None: the 2-node truss, (-1, 1).
+
+    >>> import numpy as np
+    >>> from footfe.materials.truss import TrussElastic
+    >>> b = TrussBlock("lig", [[0, 1, 2]], TrussElastic(100.0), 1.0, weights=[[-0.5, -0.5, 1.0]])
+    >>> b.chord(np.array([[0.0, 0, 0], [0, 2, 0], [0, 1, 3]])).tolist()
+    [[0.0, 0.0, 3.0]]
+    """
 
     name: str
     elements: np.ndarray
@@ -91,13 +106,49 @@ class TrussBlock:
     area: float
     labels: np.ndarray | None = None
     element_type: str = "T3D2"
+    weights: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        _set_connectivity(self, "truss", 2)
+        if self.weights is None:
+            _set_connectivity(self, "truss", 2)
+        else:
+            el = _int_array(self.elements, 2, f"truss block {self.name!r} elements")
+            _set_connectivity(self, "truss", el.shape[1])
+            w = np.asarray(self.weights, float)
+            if w.shape != self.elements.shape or not np.isfinite(w).all():
+                raise ModelError(f"truss block {self.name!r}: weights need the elements' shape {self.elements.shape} "
+                                 f"and finite values, got {w.shape}")
+            ends = np.stack([np.where(w < 0, w, 0.0).sum(axis=1), np.where(w > 0, w, 0.0).sum(axis=1)], axis=1)
+            if not np.allclose(ends, [-1.0, 1.0], atol=1e-9):
+                bad = int(np.flatnonzero(~np.isclose(ends, [-1.0, 1.0], atol=1e-9).all(axis=1))[0])
+                raise ModelError(f"truss block {self.name!r}: element {bad}'s end weights sum to {ends[bad].tolist()}; "
+                                 "each end's must sum to 1 (negative on the first end, positive on the second)")
+            object.__setattr__(self, "weights", w)
         if not (np.isfinite(self.area) and self.area > 0):
             raise ModelError(f"truss block {self.name!r}: cross-section area must be > 0 mm^2, got {self.area}")
         if not hasattr(self.material, "axial_force"):
             raise ModelError(f"truss block {self.name!r}: material {self.material!r} is not a truss material")
+
+    @property
+    def signed_weights(self) -> np.ndarray:
+        """(m, k) weights of the chord x_b - x_a = sum_i w_i x_i ((-1, 1) for 2-node trusses)."""
+        if self.weights is not None:
+            return self.weights
+        return np.broadcast_to(np.array([-1.0, 1.0]), self.elements.shape)
+
+    def chord(self, x: np.ndarray) -> np.ndarray:
+        """(m, 3) end-to-end vectors x_b - x_a of the elements at node positions ``x`` (n, 3)."""
+        return np.einsum("mk,mki->mi", self.signed_weights, np.asarray(x)[self.elements])
+
+    @property
+    def end_nodes(self) -> np.ndarray:
+        """(m, 2) one node of each end, its patch's first (a 2-node truss's own nodes): the line
+        drawn for the element in VTU output."""
+        if self.weights is None:
+            return self.elements
+        rows = np.arange(len(self.elements))
+        return np.stack([self.elements[rows, np.argmax(self.weights < 0, axis=1)],
+                         self.elements[rows, np.argmax(self.weights > 0, axis=1)]], axis=1)
 
 
 @dataclass(frozen=True, eq=False)

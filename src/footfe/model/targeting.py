@@ -326,6 +326,10 @@ def _update_multipliers(fm, solver, tmf, muscle_scale, augment, n, log, progress
                                           "does not reach it (it lies where no contact point of the joint is), so the updates stop there")
         for c in augment:
             c.relaxation, c.force_augment = w, contact <= 1.0
+        if log:
+            # what asks for this update: the contact points' own penetration, or the overlap alone
+            log(f"augmentation {done + 1}: the worst joint penetration is {contact:.2f} x its tolerance"
+                + (f", the bones' overlap {overlap:.2f} x (the overlap alone asks for it)" if contact <= 1.0 else ""))
         step = fm.step(f"augmentation {done + 1}", tmf, muscle_scale)
         # one increment, no cutback: a cut-back increment would repeat the same update
         step = replace(step, incrementation=replace(step.incrementation, initial=1.0, maximum=1.0, minimum=1.0))

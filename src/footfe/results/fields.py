@@ -40,10 +40,8 @@ def element_fields(model: Model, u: np.ndarray) -> list[BlockFields]:
         sig = cauchy_stress(F, b.material.stress(C))
         out.append(BlockFields(b.name, b.labels, sig, von_mises(sig), log_strain(F)))
     for b in model.truss_blocks:
-        X = model.nodes
-        L0 = np.linalg.norm(X[b.elements[:, 1]] - X[b.elements[:, 0]], axis=1)
-        x = X + u3
-        L = np.linalg.norm(x[b.elements[:, 1]] - x[b.elements[:, 0]], axis=1)
+        L0 = np.linalg.norm(b.chord(model.nodes), axis=1)
+        L = np.linalg.norm(b.chord(model.nodes + u3), axis=1)
         N, _ = b.material.axial_force(L, L0, b.area)
         out.append(BlockFields(b.name, b.labels, force=N, strain=(L - L0) / L0))
     return out
@@ -62,7 +60,8 @@ def write_vtu(model: Model, u: np.ndarray, reactions: np.ndarray, path: str | Pa
     from footfe.results.tissue import principal_strains
 
     path = Path(path)
-    cells = [("tetra" if b.element_type == "C3D4" else "line", b.elements) for b in model.blocks]
+    # a truss with patch ends is drawn from its patches' first nodes
+    cells = [("tetra", b.elements) if b.element_type == "C3D4" else ("line", b.end_nodes) for b in model.blocks]
     cd: dict[str, list[np.ndarray]] = {"ELEMENT_LABEL": [b.labels.astype(np.int64) for b in model.blocks]}
     if cell_fields:
         fields = element_fields(model, u)

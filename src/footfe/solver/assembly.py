@@ -55,11 +55,12 @@ class SolidData:
 
 @dataclass
 class TrussData:
-    elements: np.ndarray  # (m, 2)
-    dofs: np.ndarray  # (m, 6)
+    elements: np.ndarray  # (m, k): 2 nodes, or each end's patch (footfe.model.model.TrussBlock)
+    dofs: np.ndarray  # (m, 3k)
     L0: np.ndarray
     area: float
     material: object
+    weights: np.ndarray  # (m, k): the chord x_b - x_a = sum_i w_i x_i
     scatter: np.ndarray | None = None
 
 
@@ -108,13 +109,14 @@ class Assembler:
             self.solids.append((b.name, SolidData(el, dofs, dN, V, b.material, order=order)))
         self.trusses: list[tuple[str, TrussData]] = []
         for b in model.truss_blocks:
-            L0 = np.linalg.norm(X[b.elements[:, 1]] - X[b.elements[:, 0]], axis=1)
+            L0 = np.linalg.norm(b.chord(X), axis=1)
             if np.any(L0 <= 0):
                 from footfe.errors import ModelError
 
                 raise ModelError(f"truss block {b.name!r}: {int((L0 <= 0).sum())} zero-length truss element(s)")
-            dofs = (3 * b.elements[:, :, None] + np.arange(3)).reshape(-1, 6)
-            self.trusses.append((b.name, TrussData(b.elements, dofs, L0, b.area, b.material)))
+            dofs = (3 * b.elements[:, :, None] + np.arange(3)).reshape(len(b.elements), -1)
+            self.trusses.append((b.name, TrussData(b.elements, dofs, L0, b.area, b.material,
+                                                   np.ascontiguousarray(b.signed_weights))))
         self._build_pattern()
         self._last = None  # (u, K or None, energy or None, force_scale, f) of the last evaluation
 
@@ -207,25 +209,21 @@ class Assembler:
     # ------------------------------------------------------------------ trusses
     @staticmethod
     def _truss(d: TrussData, u: np.ndarray, X: np.ndarray, tangent: bool):
-        xa = X[d.elements[:, 0]] + u[d.elements[:, 0]]
-        xb = X[d.elements[:, 1]] + u[d.elements[:, 1]]
-        dx = xb - xa
+        # the chord dx = sum_i w_i x_i (w = (-1, 1) for a 2-node truss): node i takes w_i of the
+        # second end's force N n, and the tangent's block (i, j) is w_i w_j of its 3 x 3 block
+        w = d.weights
+        dx = np.einsum("mk,mki->mi", w, X[d.elements] + u[d.elements])
         L = np.linalg.norm(dx, axis=1)
         n = dx / L[:, None]
         N, dN_dL = d.material.axial_force(L, d.L0, d.area)
-        fb = N[:, None] * n
-        f = np.concatenate([-fb, fb], axis=1)
+        f = (w[:, :, None] * (N[:, None] * n)[:, None, :]).reshape(len(L), -1)
         W = d.material.axial_energy(L, d.L0, d.area)
         if not tangent:
             return f, None, W
         nn = n[:, :, None] * n[:, None, :]
         kbb = dN_dL[:, None, None] * nn + (N / L)[:, None, None] * (np.eye(3) - nn)
-        K = np.empty((len(L), 2, 3, 2, 3))
-        K[:, 0, :, 0] = kbb
-        K[:, 1, :, 1] = kbb
-        K[:, 0, :, 1] = -kbb
-        K[:, 1, :, 0] = -kbb
-        return f, K.reshape(len(L), 36), W
+        K = (w[:, :, None, None, None] * w[:, None, None, :, None]) * kbb[:, None, :, None, :]  # (m, k, 3, k, 3)
+        return f, K.reshape(len(L), -1), W
 
     # ------------------------------------------------------------------ public
     def assemble(self, u: np.ndarray, tangent: bool = True, energy: bool = False):

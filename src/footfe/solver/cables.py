@@ -52,20 +52,44 @@ class SlidingCable:
 
 class CableSet:
     """Newton contribution of sliding cables on reference nodes ``X`` (n, 3): ``evaluate(u, tangent)``
-    returns (f_int (3n,), K or None, symmetric=True)."""
+    returns (f_int (3n,), K or None, symmetric=True).
 
-    def __init__(self, cables: list[SlidingCable], X: np.ndarray):
+    ``patches``: path nodes whose point is the weighted mean of a patch of nodes, {node: (patch
+    nodes, weights summing to 1)} (ABAQUS's distributing coupling): the force the cable puts on that
+    point is spread over the patch, f_patch = w f, and the tangent is P^T K P with x_points = P x."""
+
+    def __init__(self, cables: list[SlidingCable], X: np.ndarray, patches: dict | None = None):
         self.cables = list(cables)
         self.X = np.asarray(X, float)
         self.a = np.concatenate([c.path[:-1] for c in self.cables]) if self.cables else np.zeros(0, np.int64)
         self.b = np.concatenate([c.path[1:] for c in self.cables]) if self.cables else np.zeros(0, np.int64)
         self.owner = np.repeat(np.arange(len(self.cables)), [len(c.path) - 1 for c in self.cables])
+        self.P = None  # (3n, 3n) x_points = P x, identity but at the patched nodes
+        if patches:
+            n = len(self.X)
+            rows, cols, vals = [np.arange(n)], [np.arange(n)], [np.ones(n)]
+            for node, (nodes, w) in patches.items():
+                w = np.asarray(w, float)
+                if len(nodes) != len(w) or not np.isclose(w.sum(), 1.0) or np.any(w < 0):
+                    raise ModelError(f"cable point at node {node}: its patch's weights must be >= 0 and sum to 1")
+                vals[0][node] = 0.0
+                rows.append(np.full(len(nodes), node))
+                cols.append(np.asarray(nodes, np.int64))
+                vals.append(w)
+            P = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))
+            self.P = sp.kron(P, sp.identity(3), format="csr")
+            self._PT = self.P.T.tocsr()
         self.L0 = self.lengths(np.zeros(self.X.size))
         if np.any(self.L0 <= 0):
             raise ModelError(f"cable(s) {[c.name for c, l in zip(self.cables, self.L0) if l <= 0]} have zero length")
 
-    def _segments(self, u):
+    def _points(self, u) -> np.ndarray:
+        """(n, 3) positions of the cables' points: the nodes', or their patches' weighted means."""
         x = self.X + np.asarray(u).reshape(-1, 3)
+        return x if self.P is None else (self.P @ x.ravel()).reshape(-1, 3)
+
+    def _segments(self, u):
+        x = self._points(u)
         d = x[self.b] - x[self.a]
         Ls = np.linalg.norm(d, axis=1)
         return d / Ls[:, None], Ls
@@ -97,6 +121,8 @@ class CableSet:
         dofs_b = 3 * self.b[:, None] + np.arange(3)
         np.add.at(f, dofs_a, -Ns)
         np.add.at(f, dofs_b, Ns)
+        if self.P is not None:
+            f = self._PT @ f
         if not tangent:
             return f, None, True
         rows, cols, vals = [], [], []
@@ -115,6 +141,8 @@ class CableSet:
             cols.append(np.tile(gd, len(gd)))
             vals.append(k[i] * np.outer(gv, gv).ravel())
         K = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n_dof, n_dof))
+        if self.P is not None:
+            K = (self._PT @ K @ self.P).tocsr()
         return f, K, True
 
     def coupled_bodies(self, model) -> list[set[int]]:
@@ -122,4 +150,5 @@ class CableSet:
         from footfe.model.checks import bodies
 
         _, comp = bodies(model)
-        return [set(np.unique(comp[c.path]).tolist()) for c in self.cables]
+        touched = [c.path if self.P is None else np.unique((self.P[3 * c.path].nonzero()[1]) // 3) for c in self.cables]
+        return [set(np.unique(comp[t]).tolist()) for t in touched]
