@@ -500,3 +500,35 @@ def test_a_resumed_state_already_on_the_target_is_not_solved_again():
     r = find_tmf(toy, resumed, target=1.0, rel_tol=0.01, tmf0=first.tmf)
     assert r.converged and not recs and r.tmf == pytest.approx(first.tmf)
     assert r.grf[2] == pytest.approx(first.grf[2], rel=1e-6)
+
+
+def test_an_overlap_update_that_pushes_a_joint_past_its_tolerance_is_undone_and_stops_them():
+    """The overlap alone asks for an update (contact excess 0.9, overlap 1.5) and that update
+    stiffens the joints so that another joint's penetration goes to 1.4 x its tolerance (the
+    standard push-off, session 33: 0.91 -> 1.38, and 8 oscillating updates after it): the state
+    before the update is restored (its contact history with it), the updates stop, and the
+    message says why."""
+
+    class _Shifting(_Augmented):
+        def check_iteration(self):
+            out = super().check_iteration()
+            if out is not None and self.force_augment:
+                self._pending = 1.4  # the load moved to another joint
+            return out
+
+        def history_state(self):
+            return {"excess": np.array(self.excess), "updates": np.array(self.updates)}
+
+        def restore_history(self, h, u):
+            self.excess, self.updates = float(h["excess"]), int(h["updates"])
+
+    toy = _Toy(initial_increment=0.05)
+    aug = _Shifting(3 * len(toy.model.nodes), excess=0.9)
+    msgs = []
+    solver = NewtonSolver(toy.model, SolverOptions(), contributions=[aug])
+    r = find_tmf(toy, solver, target=1.0, rel_tol=0.01, tmf0=0.5, augment=[aug], log=msgs.append,
+                 overlap_excess=lambda u: 1.5)
+    assert r.converged and abs(r.grf[2] - 1.0) <= 0.01, r.message
+    assert aug.excess == 0.9 and aug.updates == 0 and aug.augment is False and aug.force_augment is False
+    assert "took a joint's penetration to 1.40 x its tolerance" in r.message and "overlap is 1.50 x" in r.message, r.message
+    assert sum(m.startswith("augmentation 1: ") for m in msgs) >= 1 and not any(m.startswith("augmentation 2") for m in msgs), msgs

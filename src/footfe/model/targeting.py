@@ -283,7 +283,8 @@ def _settle(fm, solver, tmf, muscle_scale, augment, n, log, progress, checkpoint
     fails is retried (the solver keeps the last converged state, the contacts their multipliers
     there): once as it was, then with half the update, down to 1/8; past that the updates stop,
     the multipliers frozen where they are. So do they where ``overlap_excess`` alone asked for
-    an update and it lowered that overlap by less than ``OVERLAP_PROGRESS`` requires, or where it
+    an update and it lowered that overlap by less than ``OVERLAP_PROGRESS`` requires, or took a
+    joint's own penetration past its tolerance (then the state before it is kept), or where it
     is still over 1 after the last. Returns the updates made and None when the tolerance was
     met, else what was not."""
     for c in augment:
@@ -330,6 +331,7 @@ def _update_multipliers(fm, solver, tmf, muscle_scale, augment, n, log, progress
             # what asks for this update: the contact points' own penetration, or the overlap alone
             log(f"augmentation {done + 1}: the worst joint penetration is {contact:.2f} x its tolerance"
                 + (f", the bones' overlap {overlap:.2f} x (the overlap alone asks for it)" if contact <= 1.0 else ""))
+        before = solver.saved_state() if contact <= 1.0 else None
         step = fm.step(f"augmentation {done + 1}", tmf, muscle_scale)
         # one increment, no cutback: a cut-back increment would repeat the same update
         step = replace(step, incrementation=replace(step.incrementation, initial=1.0, maximum=1.0, minimum=1.0))
@@ -340,6 +342,19 @@ def _update_multipliers(fm, solver, tmf, muscle_scale, augment, n, log, progress
             # the solver is back at the last converged state, from which the search goes on
             # (whether the update is retried or given up): this failure is not the solution's
             summ.superseded = True
+        if summ.converged and before is not None and max(c.max_excess() for c in augment) > 1.0:
+            # the update the overlap alone asked for stiffened every closed point and pushed the
+            # load onto a joint that then went past its tolerance: chasing the overlap costs the
+            # contact's own bound. Measured at standard (session 33): 0.91 -> 1.38 x, two updates
+            # for it, another forced one, 8 updates in all with the GRF swinging 624-642 N. The
+            # state before it is kept (every contact point within its tolerance) and the updates stop
+            worst = max(c.max_excess() for c in augment)
+            solver.restore_state(before, fm.loads(tmf, muscle_scale).vector(fm.model.n_dof), keep_facets=True)
+            if checkpoint:
+                checkpoint(solver.u, tmf)
+            return _frozen(augment, done, f"the bones' overlap is {overlap:.2f} x the bone-penetration tolerance at TMF "
+                                          f"{tmf:.1f} N: the update it asked for took a joint's penetration to {worst:.2f} x "
+                                          "its tolerance, so the state before that update is kept and the updates stop")
         if summ.converged:
             done, retried = done + 1, False
             forced_from = overlap if contact <= 1.0 else None
