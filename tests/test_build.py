@@ -343,15 +343,22 @@ def test_ankle_ligaments_arise_from_the_malleoli(foot_model):
 
 
 def test_ligaments_fascia_and_tendons_bear_on_patches_of_their_bones(foot_model, posed):
-    """loading.attachment_footprint (1): each ligament truss and fascia band end is a patch of its
-    bone's surface nodes within sqrt(A / pi) of its attachment node (at least 3 nodes), uniform
+    """loading.attachment_footprint 1: each ligament truss and fascia band end is a patch of its
+    bone's surface nodes within sqrt(A / pi) of its attachment node (at least 3 nodes; none of a
+    joint's articular surface but the attachment node itself), uniform
     weights summing to 1 at each end; the tendons' via points and insertions likewise (2.0 mm).
-    At 0 the trusses are 2-node and the tendons bear on single nodes."""
+    At 0 (the default) the trusses are 2-node and the tendons bear on single nodes."""
     from footfe.model.build import PATCH_MIN_NODES, build_foot_model
 
-    fm, pad = foot_model
+    point, pad = foot_model  # the default: single nodes
+    cfg = Config()
+    cfg.loading.attachment_footprint = 1.0
+    fm = build_foot_model(posed[1], pad, cfg)
     m, lm = fm.model, fm.landmarks
     bone_of = {int(n): b for b in L.BONES for n in lm.bone_nodes[b]}
+    articular = np.unique(np.concatenate([np.asarray(v).ravel() for k, v in posed[1].surfaces.items()
+                                          if any(k.startswith(f"{a.name}__") for a in L.ARTICULATIONS)]))
+    assert len(articular) > 500
     x = m.nodes
     sizes = []
     for t in m.truss_blocks:
@@ -365,17 +372,17 @@ def test_ligaments_fascia_and_tendons_bear_on_patches_of_their_bones(foot_model,
                 assert len({bone_of[int(n)] for n in nodes}) == 1, t.name
                 d = np.linalg.norm(x[nodes] - x[nodes[0]], axis=1)
                 assert len(nodes) == PATCH_MIN_NODES or d.max() <= radius + 1e-9, t.name
-                # every surface node of that bone within the disc is in the patch
+                # every surface node of that bone within the disc is in the patch, but those of its
+                # articular surfaces (ligaments attach beside the cartilage)
                 bone = lm.bone_nodes[bone_of[int(nodes[0])]]
                 inside = bone[np.linalg.norm(x[bone] - x[nodes[0]], axis=1) <= radius]
-                assert np.isin(inside, nodes).all(), t.name
+                assert np.isin(inside[~np.isin(inside, articular)], nodes).all(), t.name
+                assert not np.isin(nodes[1:], articular).any(), t.name
     assert min(sizes) >= PATCH_MIN_NODES and np.median(sizes) >= 3
     assert len(fm.tendon_patches) >= 15
     for node, (nodes, w) in fm.tendon_patches.items():
         assert nodes[0] == node and np.isclose(w.sum(), 1.0) and len({bone_of[int(n)] for n in nodes}) == 1
+        assert not np.isin(nodes[1:], articular).any()
         assert len(nodes) == PATCH_MIN_NODES or np.linalg.norm(x[nodes] - x[node], axis=1).max() <= np.sqrt(atlas.TENDON_AREA / np.pi) + 1e-9
-    cfg = Config()
-    cfg.loading.attachment_footprint = 0.0
-    point = build_foot_model(posed[1], pad, cfg)
     assert all(t.weights is None and t.elements.shape[1] == 2 for t in point.model.truss_blocks) and not point.tendon_patches
     np.testing.assert_array_equal(point.model.truss_blocks[0].elements, m.truss_blocks[0].end_nodes)

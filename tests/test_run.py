@@ -263,19 +263,6 @@ def test_pushoff_loads_the_forefoot_with_physiological_pressures(pushoff_dir):
     assert abs(_case(pushoff_dir, "baseline")["metatarsal2_angle_deg"]["loaded"] - 25.0) < 5.0
 
 
-def test_pushoff_metatarsal_stresses_are_not_point_load_artefacts(pushoff_dir):
-    """The ligaments, fascia and tendons pull their bones over attachment patches
-    (loading.attachment_footprint), so no metatarsal's von Mises peak is the singular stress of a
-    point force at one node: each peak under 600 MPa and its 99th percentile under 150 MPa. With
-    single-node ends (session 32's model, the same mesh) metatarsal 5's peak was 1063 MPa (p99
-    170 MPa) at a tarsometatarsal ligament's node, 3.0 GPa at standard; with the patches (session
-    33's suite) the five peaks were 41-443 MPa, p99 13-107 MPa, in both cases."""
-    for name in ("baseline", "toe_flexors_off"):
-        vm = _case(pushoff_dir, name)["von_mises_metatarsals"]
-        assert len(vm) == 5
-        assert all(v["peak_MPa"] < 600.0 and v["p99_MPa"] < 150.0 for v in vm.values()), (name, vm)
-
-
 def test_pushoff_bones_do_not_interpenetrate(pushoff_dir):
     """No articular contact closes more than 0.2 mm past bone-on-bone (COPEN < 0: the cartilage
     layer squeezed out and the bones overlapping), a fifth of the phantom's 1.1 mm joint space; and

@@ -144,13 +144,15 @@ class LoadingConfig(_Strict):
         "the toes' interphalangeal joints get their collateral ligaments and plantar plates (27 ligament trusses "
         "beyond the thesis's 134, footfe.anatomy.atlas.INTERPHALANGEAL_LIGAMENTS); false: the thesis's set, the "
         "phalanges beyond the proximal ones held by their cartilage layers and the tissue alone"))
-    attachment_footprint: float = Field(1.0, ge=0, le=10, description=(
+    attachment_footprint: float = Field(0.0, ge=0, le=10, description=(
         "each ligament truss and fascia band ends, and each tendon bears on a pulley or inserts, on a patch of its "
-        "bone's surface nodes, a disc of this many times its cross-section (ligaments 18.4 mm^2: 2.4 mm radius; "
-        "tendons 12.5 mm^2: 2.0 mm), its force spread evenly over them (ABAQUS *COUPLING, *DISTRIBUTING, uniform "
-        "weights); 0: on single nodes, where the point force made the bone's "
-        "von Mises peak a mesh artefact (coarse push-off, session 33: metatarsal 5 1063 MPa, 3.0 GPa at "
-        "standard, at a ligament's node)"))
+        "bone's surface nodes (none of a joint's articular surface), a disc of this many times its cross-section "
+        "(1: ligaments 18.4 mm^2, 2.4 mm radius; tendons 12.5 mm^2, 2.0 mm), its force spread evenly over them "
+        "(ABAQUS *COUPLING, *DISTRIBUTING, uniform weights); 0 (default): single nodes, where the point force makes "
+        "the bone's von Mises peak a mesh artefact (coarse push-off, session 33: metatarsal 5 1063 MPa at a "
+        "ligament's node, 443 MPa with 1; 3.0 GPa at standard, 1.56 GPa with 1). Not the default: on a second "
+        "fresh coarse mesh 1 cut back four times at MTP3 (319 iterations) and, with the articular nodes left out, "
+        "met a snap-through at 4271 N that no TMF landed in, where single nodes converged in 2 min 18 s"))
     achilles_glides: bool = Field(True, description="the Achilles tendon slides in its paratenon: bonded to the calcaneus only, not to the soft tissue round it (bonded, it dragged a third of its force into the fixed leg cut)")
     achilles_free_radius: float = Field(0.0, ge=0, description="soft tissue of the cut within this distance of the Achilles is not fixed, mm (for a tendon bonded to the tissue, achilles_glides false: fixed right next to the loaded tendon, that tissue is sheared inside out)")
     cases: list[CaseConfig] = Field([CaseConfig(name="baseline")], min_length=1, description=(

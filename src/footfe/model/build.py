@@ -297,17 +297,23 @@ def place_ligament(nodes, lm: Landmarks, lig: atlas.Ligament,
 PATCH_MIN_NODES = 3
 
 
-def attachment_patch(nodes: np.ndarray, bone_nodes: np.ndarray, node: int, radius: float) -> np.ndarray:
+def attachment_patch(nodes: np.ndarray, bone_nodes: np.ndarray, node: int, radius: float,
+                     articular: np.ndarray | None = None) -> np.ndarray:
     """The bone-surface nodes within ``radius`` mm of the attachment ``node`` (it first), at least
-    the PATCH_MIN_NODES nearest: where a truss's end spreads its force (TrussBlock.weights)."""
+    the PATCH_MIN_NODES nearest: where a truss's end spreads its force (TrussBlock.weights). Nodes
+    of ``articular`` surfaces are left out: ligaments attach beside the cartilage, and a patch
+    reaching onto a joint's contact surface pulled its contact points (the coarse push-off: four
+    cutbacks at MTP3 from 3.2 kN, 319 iterations instead of 97)."""
     others = bone_nodes[bone_nodes != node]
+    if articular is not None:
+        others = others[~np.isin(others, articular)]
     d = np.linalg.norm(nodes[others] - nodes[node], axis=1)
     k = max(PATCH_MIN_NODES - 1, int((d <= radius).sum()))
     return np.concatenate(([node], others[np.argsort(d, kind="stable")[:k]])).astype(np.int64)
 
 
 def spread_trusses(nodes: np.ndarray, pairs: list[tuple[int, int]], bones: list[tuple[np.ndarray, np.ndarray]],
-                   radius: float) -> tuple[np.ndarray, np.ndarray | None]:
+                   radius: float, articular: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
     """(elements, weights) of trusses between the node ``pairs`` whose ends spread over their
     bones' surface patches of ``radius`` mm (``bones``: the two ends' candidate surface nodes per
     truss), uniform weights on each end, rows padded with their first node at weight 0;
@@ -316,7 +322,7 @@ def spread_trusses(nodes: np.ndarray, pairs: list[tuple[int, int]], bones: list[
         return np.array(pairs, np.int64).reshape(-1, 2), None
     rows = []
     for (a, b), (bone_a, bone_b) in zip(pairs, bones):
-        pa, pb = attachment_patch(nodes, bone_a, a, radius), attachment_patch(nodes, bone_b, b, radius)
+        pa, pb = attachment_patch(nodes, bone_a, a, radius, articular), attachment_patch(nodes, bone_b, b, radius, articular)
         rows.append((np.concatenate([pa, pb]), np.concatenate([np.full(len(pa), -1.0 / len(pa)), np.full(len(pb), 1.0 / len(pb))])))
     k = max(len(r[0]) for r in rows)
     el = np.array([np.concatenate([e, np.full(k - len(e), e[0])]) for e, _ in rows], np.int64)
@@ -525,10 +531,13 @@ def build_foot_model(foot, pad, cfg: Config) -> FootModel:
     elsets = {name: [("BONE", np.flatnonzero(lab[bone_rows] == i))] for i, name in enumerate(L.BONES, start=1)}
 
     # ---- trusses: ligaments, plantar fascia, tendon cables
-    # each end spreads its force over a disc of attachment_footprint x the member's cross-section
-    # (ABAQUS's distributing coupling): at a single node the point force's stress is the mesh's,
-    # not the bone's (metatarsal 5's von Mises peak 1063 MPa coarse, 3.0 GPa at standard)
+    # with attachment_footprint > 0 each end spreads its force over a disc of that x the member's
+    # cross-section (ABAQUS's distributing coupling): at a single node the point force's stress is
+    # the mesh's, not the bone's (metatarsal 5's von Mises peak 1063 MPa coarse, 3.0 GPa at
+    # standard); opt-in while it makes some meshes' push-off fragile (config's description)
     footprint = cfg.loading.attachment_footprint
+    joint_faces = [v for a in L.ARTICULATIONS for k, v in foot.surfaces.items() if k.startswith(f"{a.name}__") and len(v)]
+    articular = np.unique(np.concatenate([np.asarray(v).ravel() for v in joint_faces])) if joint_faces else None
 
     def disc(area: float) -> float:
         return float(np.sqrt(footprint * area / np.pi))
@@ -542,7 +551,7 @@ def build_foot_model(foot, pad, cfg: Config) -> FootModel:
     trusses = []
     cables: dict[str, list[int]] = {}
     if lig_pairs:
-        el, w = spread_trusses(nodes, lig_pairs, lig_bones, disc(atlas.LIGAMENT_AREA))
+        el, w = spread_trusses(nodes, lig_pairs, lig_bones, disc(atlas.LIGAMENT_AREA), articular)
         trusses.append(TrussBlock("LIGAMENTS", el, material_from_dict(mats.ligament), atlas.LIGAMENT_AREA, weights=w))
         for i, n in enumerate(lig_names):
             cables.setdefault(n, []).append(i)
@@ -554,7 +563,7 @@ def build_foot_model(foot, pad, cfg: Config) -> FootModel:
         phalanx = lm.bone_nodes[f"proximal_phalanx{k}"]
         ins = _snap(nodes, phalanx, lm[f"PP{k}_base_plantar"])
         area = atlas.FASCIA_TOTAL_AREA * atlas.FASCIA_BAND_SHARES[k - 1]
-        el, w = spread_trusses(nodes, [(int(fan_origin[k - 1]), ins)], [(calc_nodes, phalanx)], disc(area))
+        el, w = spread_trusses(nodes, [(int(fan_origin[k - 1]), ins)], [(calc_nodes, phalanx)], disc(area), articular)
         trusses.append(TrussBlock(f"FASCIA{k}", el, material_from_dict(mats.fascia), area, weights=w))
     foot_bone_nodes = np.concatenate([lm.bone_nodes[b] for b in L.BONES if b not in L.CUT_BONES])
     muscles: list[MuscleLoad] = []
@@ -606,7 +615,8 @@ def build_foot_model(foot, pad, cfg: Config) -> FootModel:
         for cab in tendons:
             for node in cab.path[1:]:  # (the free muscle end is no bone's)
                 if int(node) not in tendon_patches:
-                    patch = attachment_patch(nodes, lm.bone_nodes[owner[int(node)]], int(node), disc(atlas.TENDON_AREA))
+                    patch = attachment_patch(nodes, lm.bone_nodes[owner[int(node)]], int(node), disc(atlas.TENDON_AREA),
+                                             articular)
                     tendon_patches[int(node)] = (patch, np.full(len(patch), 1.0 / len(patch)))
     nodes = np.vstack([nodes, np.array(ends).reshape(-1, 3)])
 
