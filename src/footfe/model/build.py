@@ -302,8 +302,9 @@ def attachment_patch(nodes: np.ndarray, bone_nodes: np.ndarray, node: int, radiu
     """The bone-surface nodes within ``radius`` mm of the attachment ``node`` (it first), at least
     the PATCH_MIN_NODES nearest: where a truss's end spreads its force (TrussBlock.weights). Nodes
     of ``articular`` surfaces are left out: ligaments attach beside the cartilage, and a patch
-    reaching onto a joint's contact surface pulled its contact points (the coarse push-off: four
-    cutbacks at MTP3 from 3.2 kN, 319 iterations instead of 97)."""
+    reaching onto a joint's contact surface pulls its contact points (one coarse push-off: four
+    cutbacks at MTP3 from 3.2 kN, 319 iterations; without them that mesh met a snap-through
+    instead, see loading.attachment_footprint)."""
     others = bone_nodes[bone_nodes != node]
     if articular is not None:
         others = others[~np.isin(others, articular)]

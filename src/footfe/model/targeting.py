@@ -278,8 +278,8 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
 
 def _settle(fm, solver, tmf, muscle_scale, augment, n, log, progress, checkpoint, overlap_excess=None) -> tuple[int, str | None]:
     """Augmented-Lagrangian updates at a fixed TMF: up to ``n`` one-increment steps of no load
-    change, each updating the multipliers once as its increment begins (from the state the last
-    converged, with the increment's renewed facets), until no contribution exceeds its tolerance. An update whose increment
+    change, each updating the multipliers once (the contact refuses its converged iterate and
+    Newton re-converges), until no contribution exceeds its tolerance. An update whose increment
     fails is retried (the solver keeps the last converged state, the contacts their multipliers
     there): once as it was, then with half the update, down to 1/8; past that the updates stop,
     the multipliers frozen where they are. So do they where ``overlap_excess`` alone asked for
@@ -289,18 +289,18 @@ def _settle(fm, solver, tmf, muscle_scale, augment, n, log, progress, checkpoint
     met, else what was not."""
     for c in augment:
         c.augment = True
-    # each step's update is made as its increment begins (NodeToSurface.update_on_begin), so that
-    # Newton converges once to it and to the renewed facets together: the coarse push-off's two
-    # updates took 9 iterations each, a convergence to the renewed facets (3) and to the update
-    # (a wasted iteration and 5) after it
+    # (NodeToSurface.update_on_begin, making each update as its increment begins, took the coarse
+    # push-off's two updates from 9 + 9 iterations to 5 + 4, but not the standard's, 6-10 each; it
+    # is not switched on here: a suite run with it, session 33, ended the toe-flexors-off case with
+    # 0.44 mm of overlap at MTP4, neither traced to it nor cleared of it)
     held = [c for c in augment if hasattr(c, "hold_on_retry")]
     for c in held:
-        c.hold_on_retry = c.update_on_begin = True
+        c.hold_on_retry = True
     try:
         return _update_multipliers(fm, solver, tmf, muscle_scale, augment, n, log, progress, checkpoint, overlap_excess)
     finally:
         for c in held:
-            c.hold_on_retry = c.update_on_begin = False
+            c.hold_on_retry = False
 
 
 def _update_multipliers(fm, solver, tmf, muscle_scale, augment, n, log, progress, checkpoint, overlap_excess):
