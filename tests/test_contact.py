@@ -657,34 +657,6 @@ def test_an_update_refusing_a_converged_iterate_is_solved_in_the_next_iteration(
     assert float(np.max(-st.copen[np.isfinite(st.copen)])) <= 0.01 + 1e-9
 
 
-def test_an_update_on_begin_is_the_update_at_the_converged_iterate():
-    """``update_on_begin`` (the push-off's settling) makes, as the increment begins, the update that
-    the converged iterate's refusal would make (same multipliers), and no second one in that
-    increment."""
-    import dataclasses
-
-    from footfe.contact.nts import NodeToSurface
-    from footfe.contact.verification import joint_model
-
-    law = ElasticFoundation(1.01, thickness=0.5, stop_stiffness=100.0, penetration_tol=0.01)
-    m = joint_model(gap0=0.5, gap1=0.5, force=30.0, law=law)
-    sol = solve(m, SolverOptions(residual_tol=1e-8, displacement_tol=1e-8))
-    assert sol.converged
-    u = sol.u.ravel()
-    pair = dataclasses.replace(m.contact_pairs[0], interaction=Interaction("J", dataclasses.replace(law, augmented=True)))
-    at_refusal, on_begin = NodeToSurface(m, pair), NodeToSurface(m, pair)
-    at_refusal.begin_increment(u)
-    at_refusal.evaluate(u, True)
-    assert "augmented-Lagrangian update 1" in at_refusal.check_iteration()
-    on_begin.update_on_begin = True
-    on_begin.begin_increment(u)
-    assert on_begin.lam.max() > 25.0  # the stop's share of the 30 MPa
-    np.testing.assert_allclose(on_begin.lam, at_refusal.lam, rtol=1e-12, atol=1e-12)
-    on_begin.evaluate(u, True)
-    refusal = on_begin.check_iteration()  # (this fresh contact's points all closed since its start)
-    assert getattr(refusal, "status_only", False) and "update" not in refusal
-
-
 def test_augmented_stop_needs_a_stop():
     with pytest.raises(ModelError, match="stop_stiffness"):
         ElasticFoundation(1.01, augmented=True)

@@ -485,9 +485,6 @@ class NodeToSurface:
         #: set by a caller whose steps keep the load (footfe.model.targeting._settle): a retry then
         #: starts from the converged increment's facets instead of renewing them
         self.hold_on_retry = False
-        #: set by a caller whose increments only update the multipliers (the same load and state:
-        #: footfe.model.targeting._settle): the update is made as the increment begins
-        self.update_on_begin = False
         self._small_conv, self._off_conv = self.small, self.off
         self._start_tri, self._start_bary = self.anchor_tri.copy(), self.anchor_bary.copy()
         self._status_check = self.status_conv.copy()
@@ -732,14 +729,6 @@ class NodeToSurface:
                 here = self._points(x) - pr.gap[:, None] * pr.normal
                 self._start_tri = np.zeros(self.n_points, np.int64)
                 self._start_bary = np.where(keep[:, None], self.anchor_bary, here)
-        if self.update_on_begin and self.augment:
-            # the increment's one update, from the converged state with this increment's facets:
-            # Newton then converges once to both (updated at the converged iterate, as ABAQUS
-            # does, each of the push-off's updates re-converged the renewed facets first and the
-            # update after: 8-9 iterations an update on the coarse foot, 9-12 at standard)
-            self._evaluate(np.asarray(u_conv), False)
-            self._uzawa_update(self._last)
-            self._n_aug = self.law.max_augmentations
 
     def accept_increment(self, u):
         self._accepted = True
@@ -1028,7 +1017,6 @@ class TwoPass:
     force_augment = _on_both_passes("force_augment")
     relaxation = _on_both_passes("relaxation")
     hold_on_retry = _on_both_passes("hold_on_retry")
-    update_on_begin = _on_both_passes("update_on_begin")
 
     def max_excess(self) -> float:
         return max(c.max_excess() for c in self.passes)

@@ -289,10 +289,10 @@ def _settle(fm, solver, tmf, muscle_scale, augment, n, log, progress, checkpoint
     met, else what was not."""
     for c in augment:
         c.augment = True
-    # (NodeToSurface.update_on_begin, making each update as its increment begins, took the coarse
-    # push-off's two updates from 9 + 9 iterations to 5 + 4, but not the standard's, 6-10 each; it
-    # is not switched on here: a suite run with it, session 33, ended the toe-flexors-off case with
-    # 0.44 mm of overlap at MTP4, neither traced to it nor cleared of it)
+    # (making each update as its increment begins, from the converged state with renewed facets,
+    # took the coarse push-off's two updates from 9 + 9 iterations to 5 + 4 but not the standard's,
+    # 6-10 each, and a suite run with it ended the toe-flexors-off case with 0.44 mm of overlap at
+    # MTP4, neither traced to it nor cleared of it: removed, session 33)
     held = [c for c in augment if hasattr(c, "hold_on_retry")]
     for c in held:
         c.hold_on_retry = True
