@@ -236,6 +236,50 @@ class _LaggedNodeSpring(_LaggedSpring):
         return self.c * self.mask * u, None, True
 
 
+class _HiddenKink:
+    """A spring c (u_z - z0) at one node that saturates at +-F, its stiffness hidden from Newton:
+    where the solution lies inside its stiff range, every correction overshoots it and the line
+    search cuts the step to a few per cent while the residual falls a few per cent an iteration,
+    as a plantar skin point on the stick/slip boundary does on the standard foot (s = 0.04,
+    7.7e-3 -> 6.9e-3 N over four iterations)."""
+
+    def __init__(self, c, F, node, z0):
+        self.c, self.F, self.dof, self.z0 = c, F, 3 * node + 2, z0
+
+    def evaluate(self, u, tangent):
+        f = np.zeros_like(u)
+        f[self.dof] = np.clip(self.c * (u[self.dof] - self.z0), -self.F, self.F)
+        return f, None, True
+
+
+def test_a_stalled_line_search_within_the_slow_tolerance_ends_the_increment_as_slow_after_would():
+    """Measured: without the stall rule the cube's increment runs to slow_after + 1 = 10
+    iterations, the residual creeping 2.6e-3 -> 1.6e-3 N at s = 0.08-0.10; with it, the first
+    stalled iteration within R_p (the 7th) ends it, 2.6e-3 N, and the states differ by 1.7e-4 of
+    the largest displacement (tolerance 1e-3)."""
+    nodes, tets, mat = _cube(cells=2)
+    z0, z1 = faces(nodes, 2, 0.0), faces(nodes, 2, 1.0)
+    st = Step("s", Boundary.fixed(np.repeat(z0, 3), np.tile([0, 1, 2], len(z0))),
+              NodalLoads(3 * z1 + 2, np.full(len(z1), -0.5)), Incrementation(1.0, 1.0, 0.5, 1.0))
+    model = Model(nodes, [SolidBlock("c", tets, mat)], steps=[st])
+    node = int(z1[len(z1) // 2])
+    free = solve(model, SolverOptions())  # where the kink is put: the cube's own solution there
+    kink = [_HiddenKink(1e3, 1e-2, node, free.u.reshape(-1)[3 * node + 2])]
+    runs = {}
+    for stall in (0.1, None):
+        recs = []
+        sol = solve(model, SolverOptions(displacement_tol=1e-10, stall_step=stall), contributions=kink,
+                    on_increment=recs.append)
+        assert sol.converged and len(recs) == 1
+        runs[stall] = (sol, recs[0])
+    (stalled, rec), (slow, rec_slow) = runs[0.1], runs[None]
+    assert rec_slow.iterations == 10 and "stalled" not in rec_slow.reason
+    assert rec.iterations < 9 and rec.line_steps[-1] <= 0.1 and "stalled: the line search cut iteration" in rec.reason
+    assert rec.residuals[-1] > 0.5 * rec.residuals[-2]  # the premise: no progress in its last iteration
+    err = np.abs(stalled.u - slow.u).max() / np.abs(slow.u).max()
+    assert err < 1e-3, err
+
+
 def test_a_failed_increment_says_where_its_largest_residual_sat():
     nodes, tets, mat = _cube(cells=2)
     z0, z1 = faces(nodes, 2, 0.0), faces(nodes, 2, 1.0)
@@ -887,6 +931,33 @@ def test_without_the_line_search_a_full_step_that_blows_the_residual_up_is_searc
     # a step that raises the residual less than blowup-fold is Newton's own: taken whole
     s_ok, _, _ = _line_search(Stop(), u, np.array([1.02]), free, f_ext, SolverOptions(line_search=False, blowup=100.0), R0)
     assert s_ok == 1.0
+
+
+def test_the_line_search_evaluates_its_trial_points_without_the_tangent_and_forms_it_once_where_it_stops():
+    """The stop of the test above, searched: every trial point is a residual-only evaluation and
+    the tangent is formed once, at the accepted step, so the K it returns is that point's (a
+    tangent at the standard foot costs 2.9 s, a residual 0.6 s). A full step the search accepts
+    at once costs one residual and one tangent there."""
+    from footfe.solver.newton import _line_search
+
+    calls = []
+
+    class Stop:
+        def __call__(self, u, tangent=True):
+            calls.append((float(u[0]), tangent))
+            f = u + 1e4 * np.maximum(u - 1.0, 0.0) ** 2
+            return f, (np.array([[1.0 + 2e4 * max(u[0] - 1.0, 0.0)]]) if tangent else None)
+
+    u, free, f_ext = np.zeros(1), np.array([0]), np.array([2.0])
+    R0 = f_ext - Stop()(u)[0]
+    calls.clear()
+    s, f, K = _line_search(Stop(), u, np.array([2.0]), free, f_ext, SolverOptions(), R0)
+    assert s < 0.6 and len(calls) >= 3
+    assert [t for _, t in calls] == [False] * (len(calls) - 1) + [True]
+    assert calls[-1][0] == pytest.approx(2.0 * s) and K[0, 0] == pytest.approx(1.0 + 2e4 * max(2.0 * s - 1.0, 0.0))
+    calls.clear()
+    s, _, K = _line_search(Stop(), u, np.array([0.5]), free, f_ext, SolverOptions(), R0)
+    assert s == 1.0 and calls == [(0.5, False), (0.5, True)] and K[0, 0] == 1.0
 
 
 def test_a_monitor_stops_the_step_where_it_says_and_the_loads_are_the_fraction_reached():

@@ -207,6 +207,10 @@ class SolverConfig(_Strict):
         "trial (the last, whose state is reported, and the augmentation updates keep 9); null: 9. Coarse "
         "baseline on one mesh (session 21): 76 iterations instead of 91 (solve and results 106 s instead of "
         "132 s), the same TMF within 0.2 N and the same peak pressures to 0.1 kPa; 2 instead of 4: 75"))
+    stall_step: float | None = Field(0.1, gt=0, lt=1, description=(
+        "an iteration whose line search cut the correction to at most this fraction without halving the "
+        "largest residual has stalled (a skin point on a kink of the contact energy): there ABAQUS's slow "
+        "tolerance R_p (0.02 q) holds at once instead of after 9 iterations; null: only after 9"))
     status_refusals: int = Field(0, ge=0, description=(
         "converged iterates an increment's contact points opening or closing may refuse before it is accepted "
         "anyway (the solver's default, 3, follows ABAQUS's severe-discontinuity iterations); the residual is "

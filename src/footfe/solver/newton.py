@@ -53,6 +53,13 @@ class SolverOptions:
     residual_tol: float = 5e-3  # ABAQUS R_n^alpha
     residual_tol_slow: float = 2e-2  # ABAQUS R_p^alpha, used after slow_after iterations (I_P = 9)
     slow_after: int = 9
+    # a Newton iteration whose line search cut its correction to at most this fraction without
+    # halving the largest residual has stalled: the residual sits at a kink of the energy (a skin
+    # point on a facet edge or the stick/slip boundary) that the tangent does not see, and every
+    # further iteration gains a few per cent (the standard push-off: 7.7e-3 -> 6.9e-3 N over four
+    # iterations of s = 0.04, q ~ 1 N). There the slow tolerance (R_p) holds at once, as it would
+    # after slow_after iterations. None: only slow_after makes an increment slow (ABAQUS's rule)
+    stall_step: float | None = 0.1
     # ANSYS's force criterion (CNVTOL,F,,FTOL,2; FTOL = 0.5 % by default there): past slow_after
     # iterations, ||R_free||_2 <= force_norm_tol * ||F_ref||_2 with F_ref the applied loads and the
     # reactions. None: ABAQUS's criteria only. It bounds what a point cycling on a friction or
@@ -839,10 +846,13 @@ def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt,
         if not np.isfinite(r_max):
             rec.reason = f"iteration {it}: non-finite residual"
             return u_conv, False, None
-        # ABAQUS's R_p: once convergence is slow (past I_P iterations), 0.02 q is accepted
-        tol = opt.residual_tol if it <= opt.slow_after else max(opt.residual_tol, opt.residual_tol_slow)
+        # ABAQUS's R_p: once convergence is slow (past I_P iterations, or stalled), 0.02 q is accepted
+        stalled = (opt.stall_step is not None and it > 1 and s <= opt.stall_step
+                   and r_max > 0.5 * rec.residuals[-2] and r_max <= opt.residual_tol_slow * q)
+        slow = it > opt.slow_after or stalled
+        tol = max(opt.residual_tol, opt.residual_tol_slow) if slow else opt.residual_tol
         res_ok = r_max <= tol * q
-        settled = it > opt.slow_after
+        settled = slow
         by_norm = ""
         r2, f2 = float(np.linalg.norm(R[free])), (float(np.linalg.norm(f_int[flux])) if flux is not None and len(flux) else 0.0)
         rec.force_ratios.append(r2 / f2 if f2 > 0 else float("nan"))
@@ -863,6 +873,10 @@ def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt,
         small_c = min(c_max, c_next) <= opt.displacement_tol * max(du_max, 1e-300)
         refused_update = False
         if (res_ok and (small_c or settled)) or r_max <= 1e-13 * max(q, 1e-300) or (q == 0 and r_max == 0):
+            stall_note = (f"stalled: the line search cut iteration {it} to s = {s:.2g} with |R|max {r_max:.3g} N "
+                          f"within the slow tolerance ({opt.residual_tol_slow:g} q)") if (
+                              stalled and it <= opt.slow_after and r_max > opt.residual_tol * q) else ""
+            by_norm = "; ".join(r for r in (by_norm, stall_note) if r)
             refusal = system.refusal()
             # the residual is exact whatever the contact status (penalty laws are continuous), so a
             # status flip only earns more iterations a few times: points cycling on the stick/slip
@@ -958,12 +972,21 @@ def _line_search(system, u, delta, free, f_ext, opt, R0_free, tangent: bool = Tr
     """Energy line search along delta: find s in (0, 1] with |delta . R(u + s delta)| small.
     Without ``opt.line_search``, the full step unless its residual blows up (``opt.blowup``).
 
-    Returns (s, f_int, K) at the accepted point (K None without ``tangent``). Inverted trial states
-    are halved away; if even s = 1/16 inverts elements, InvertedElementsError propagates (-> cutback).
+    Returns (s, f_int, K) at the accepted point (K None without ``tangent``). With the search on,
+    its trial points are evaluated for their residual alone and the tangent once, at the point
+    it accepts: on the standard push-off a residual costs 0.6 s and a tangent 2.9 s, and 80 of 194
+    iterations tried 1-3 points (109 tangents that no iteration used, session 33). Inverted trial
+    states are halved away; if even s = 1/16 inverts elements, InvertedElementsError propagates
+    (-> cutback).
     """
-    def evaluate(s):
+    lazy = tangent and opt.line_search and R0_free is not None
+
+    def evaluate(s, with_tangent=tangent and not lazy):
         # a system without stiff bodies (or a bare residual function) moves along the straight line
-        return system(getattr(system, "advance", straight)(u, free, delta, s), tangent=tangent)
+        return system(getattr(system, "advance", straight)(u, free, delta, s), tangent=with_tangent)
+
+    def accept(s, f, K):
+        return (s, *evaluate(s, True)) if lazy else (s, f, K)
 
     hook = getattr(system, "hook", None)
     if hook is not None:
@@ -992,7 +1015,7 @@ def _line_search(system, u, delta, free, f_ext, opt, R0_free, tangent: bool = Tr
     g = float(delta @ (f_ext[free] - f[free]))
     if g0 <= 0 or abs(g) <= 0.8 * abs(g0) or g > 0:
         # descent not guaranteed (indefinite tangent) or good enough or still going downhill: accept
-        return s, f, K
+        return accept(s, f, K)
     # g changed sign: the energy minimum along delta lies in (0, s); secant steps towards g = 0
     lo, glo, hi, ghi = 0.0, g0, s, g
     best = (s, f, K, abs(g))
@@ -1012,4 +1035,4 @@ def _line_search(system, u, delta, free, f_ext, opt, R0_free, tangent: bool = Tr
             lo, glo = s_try, g_t
         else:
             hi, ghi = s_try, g_t
-    return best[0], best[1], best[2]
+    return accept(best[0], best[1], best[2])
