@@ -354,6 +354,41 @@ def test_consistent_friction_tangent_equals_central_difference(formulation, smal
     assert err <= 1e-6, err
 
 
+def test_friction_blocks_merged_onto_the_pressure_block_keep_the_tangent_exact():
+    """A point anchored on the facet it is projected on has its friction blocks added to its
+    pressure block (one element matrix instead of three); one anchored elsewhere keeps its own.
+    With 2 of the 6 closed points slid onto another facet, the tangent is the central difference
+    of the forces either way (measured 6.5e-10)."""
+    import dataclasses
+
+    from footfe.contact.nts import NodeToSurface
+    from footfe.contact.verification import joint_model
+
+    m = joint_model(gap0=0.2, gap1=0.6, law=Hard(stiffness=50.0))
+    inter = Interaction("F", Hard(stiffness=50.0), Coulomb(0.3, stick_slope=20.0, tangent="consistent"))
+    pair = dataclasses.replace(m.contact_pairs[0], interaction=inter, small_sliding=False, formulation="NODE TO SURFACE")
+    c = NodeToSurface(m, pair)
+    up = m.nodes[:, 2] > 1.0 + 1e-9
+    u0 = np.zeros((m.n_nodes, 3))
+    u0[up, 2] = -0.25
+    u0 = u0.ravel()
+    c.begin_increment(u0)
+    c.accept_increment(u0)
+    c.begin_increment(u0)
+    u = u0.reshape(-1, 3).copy()
+    u[up] += [5e-2, -2.5e-2, 0.0]
+    u = u.ravel()
+    f, K, sym = c.evaluate(u, True)
+    ci = np.flatnonzero(c._last["closed"])
+    moved = c._start_tri[ci] != c._last["proj"].tri[ci]
+    assert moved.any() and not moved.all()  # both kinds of point
+    v = np.random.default_rng(3).normal(size=u.size)
+    e = 1e-7
+    fd = (c.evaluate(u + e * v, False)[0] - c.evaluate(u - e * v, False)[0]) / (2 * e)
+    err = np.linalg.norm(K @ v - fd) / np.linalg.norm(fd)
+    assert err <= 1e-6, err
+
+
 def _cylinder_joint(renew: bool):
     """A bone-like sector r 5..8 mm inside a shell r 8.5..11 mm (common axis z, gap 0.5 mm),
     elastic-foundation contact of its outer face (slave) on the shell's inner face (master)."""

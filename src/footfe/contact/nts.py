@@ -597,6 +597,7 @@ class NodeToSurface:
         fN = (W * p)[ci]
         f += _forces(el_n, fN[:, None, None] * Gn, self.n_dof)
         mats = []
+        Ke = None  # the closed points' element matrices over el_n, the friction's added where it shares el_n
         if tangent and len(ci):
             m, k = el_n.shape
             G = Gn.reshape(m, 3 * k)
@@ -606,7 +607,6 @@ class NodeToSurface:
                 X4 = np.concatenate([xs[ci][:, None, :], x[self.tris[pr.tri[ci]]]], axis=1)
                 H4 = -gap_hessian(X4).reshape(m, 4, 3, 4, 3)
                 Ke += (W * p)[ci][:, None, None] * _expand_hessian(H4, Ns)
-            mats.append(_scatter(el_n, Ke, self.n_dof))
         if self.friction is not None and len(ci):
             st, sb = self._start_tri[ci], self._start_bary[ci]
             fresh = self._fresh(st, sb)
@@ -634,10 +634,26 @@ class NodeToSurface:
             f += _forces(el_t, -(Wc[:, None, None] * wT[:, :, None] * rm.tau[:, None, :]), self.n_dof)
             if tangent:
                 m, k = el_t.shape
+                # a point anchored on the facet it is projected on has the same element nodes for
+                # friction as for pressure: its friction blocks are added to its pressure block
+                # (the standard foot's pad: 2.5x fewer entries for the solver to sum, see _scatter)
+                same = np.ones(m, bool) if self.plane is not None else st == pr.tri[ci]
+
+                def add(block, rows, cols_of, cols_at=slice(None)):
+                    """block (len(rows), 3k, c) at the points ``rows`` (indices into ci): onto Ke where
+                    they share el_n (its columns ``cols_at``), else scattered over el_t x cols_of(rows)."""
+                    sh = same[rows]
+                    if sh.all() and len(rows) == len(Ke):
+                        Ke[:, :, cols_at] += block
+                    else:
+                        Ke[rows[sh], :, cols_at] += block[sh]
+                    if not sh.all():
+                        mats.append(_scatter(el_t[rows[~sh]], block[~sh], self.n_dof, cols_of(rows[~sh])))
+
                 # a broadcast product: einsum's three-operand path loops in C over every index (88 ms a call on the pad)
                 ww = -Wc[:, None, None] * wT[:, :, None] * wT[:, None, :]
                 KT = ww[:, :, None, :, None] * (rm.D @ P)[:, None, :, None, :]
-                mats.append(_scatter(el_t, KT.reshape(m, 3 * k, 3 * k), self.n_dof))
+                add(KT.reshape(m, 3 * k, 3 * k), np.arange(m), lambda r: el_t[r])
                 coupled = np.abs(rm.dtau_dp).sum(axis=1) > 0  # slipping, or on the rounded transition
                 if self.friction.tangent == "consistent" and coupled.any():
                     s_ = np.flatnonzero(coupled)
@@ -645,7 +661,7 @@ class NodeToSurface:
                     Rw = (wT[s_, :, None] * rm.dtau_dp[s_][:, None, :]).reshape(len(s_), -1)
                     Gc = Gn[s_].reshape(len(s_), -1)
                     Kc = -(Wc[s_] * dp[ci][s_])[:, None, None] * np.einsum("mi,mj->mij", Rw, Gc)
-                    mats.append(_scatter(el_t[s_], Kc, self.n_dof, el_n[s_]))
+                    add(Kc, s_, lambda r: el_n[r])
                     sym = False
                 if self.friction.tangent == "consistent" and self.plane is None:
                     # the tangent plane turns with the current facet: dg_T = dP (x_s - x_a) = Q dn,
@@ -656,8 +672,10 @@ class NodeToSurface:
                     Q = -((d * nc).sum(1)[:, None, None] * np.eye(3) + np.einsum("mi,mj->mij", nc, d))
                     DQB = np.einsum("mik,mkl,mjlq->mijq", rm.D, Q, Bn)  # (m, 3, facet node, 3)
                     Kr = -Wc[:, None, None, None, None] * np.einsum("ma,mijq->maijq", wT, DQB)
-                    mats.append(_scatter(el_t, Kr.reshape(m, 3 * k, 9), self.n_dof, fn))
+                    add(Kr.reshape(m, 3 * k, 9), np.arange(m), lambda r: fn[r], slice(3 * (k - 3), None))
                     sym = False
+        if Ke is not None:
+            mats.insert(0, _scatter(el_n, Ke, self.n_dof))
         if tangent:
             K = coo_sum(mats) if mats else sp.coo_matrix((self.n_dof, self.n_dof))
         self._last = {"p": p, "h": h, "status": status, "tau": tau, "proj": pr, "x": x, "xs": xs, "closed": closed}
