@@ -359,10 +359,12 @@ class _Partition:
             return sp.csc_matrix((data, self.indices, self.indptr), shape=(self.nf, self.nf))
         # summed first (SciPy's C++ CSR conversion): the contacts' element blocks overlap, on the
         # foot 3.3M entries on 0.36M positions, and mapping them one by one took 0.22 s an iteration
-        E = extra.tocsr()
+        # column-major like the pattern's keys, so the keys come sorted and their search below walks
+        # the pattern once (random needles cost the coarse foot 51 ms a call, sorted ones 17 ms)
+        E = extra.tocsc()
         E.sum_duplicates()
-        rows = np.repeat(np.arange(E.shape[0]), np.diff(E.indptr))
-        r, c = self.newpos[rows], self.newpos[E.indices]
+        cols = np.repeat(np.arange(E.shape[1]), np.diff(E.indptr))
+        r, c = self.newpos[E.indices], self.newpos[cols]
         keep = (r >= 0) & (c >= 0)
         ekeys = c[keep] * self.nf + r[keep]
         pos = np.searchsorted(self.keys, ekeys)
