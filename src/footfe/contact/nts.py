@@ -224,19 +224,28 @@ def _gap_gradient(X4: np.ndarray) -> np.ndarray:
 
 def gap_hessian(X4: np.ndarray) -> np.ndarray:
     """Second derivative (m, 12, 12) of the point-to-facet-plane distance g (see _gap_gradient),
-    by central differences of its exact gradient (step 1e-6 of the facet size; symmetrised).
-    It carries the rotation of the facet normal, which dominates the tangent when a law
-    transmits pressure across a finite gap (elastic foundation). The 24 perturbed gradients are
-    one call: twelve columns of small calls cost the foot's 21 pairs 30 s of a 5-minute solve."""
+    by forward differences of its exact gradient (step 1e-8 of the facet size, about the square
+    root of the rounding unit, so truncation and rounding each leave ~1e-8; symmetrised). It
+    carries the rotation of the facet normal, which dominates the tangent when a law transmits
+    pressure across a finite gap (elastic foundation). The 12 perturbed gradients and the
+    unperturbed one are one call: twelve columns of small calls cost the foot's 21 pairs 30 s of
+    a 5-minute solve, and central differences (24 gradients) twice the time of these 13.
+
+    >>> X4 = np.array([[[0.2, 0.3, 0.5], [0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]])
+    >>> H = gap_hessian(X4)[0]
+    >>> bool(np.allclose(H[:3, :3], 0.0, atol=1e-6))   # g is linear in the point's own position
+    True
+    >>> bool(np.allclose(H, H.T))
+    True
+    """
     m = len(X4)
     size = np.linalg.norm(X4[:, 2] - X4[:, 1], axis=1) + np.linalg.norm(X4[:, 3] - X4[:, 1], axis=1)
-    eps = 1e-6 * size
+    eps = 1e-8 * size
     cols = np.arange(12)
-    X = np.repeat(X4.reshape(1, m, 12), 24, axis=0)  # (2 j + 0: +eps, 2 j + 1: -eps, point, coordinate)
-    X[2 * cols, :, cols] += eps
-    X[2 * cols + 1, :, cols] -= eps
-    g = _gap_gradient(X.reshape(24 * m, 4, 3)).reshape(12, 2, m, 12)
-    H = ((g[:, 0] - g[:, 1]) / (2 * eps)[None, :, None]).transpose(1, 2, 0)  # (point, component, column)
+    X = np.repeat(X4.reshape(1, m, 12), 13, axis=0)  # (0: unperturbed, 1 + j: +eps on coordinate j, point, coordinate)
+    X[1 + cols, :, cols] += eps
+    g = _gap_gradient(X.reshape(13 * m, 4, 3)).reshape(13, m, 12)
+    H = ((g[1:] - g[0]) / eps[None, :, None]).transpose(1, 2, 0)  # (point, component, column)
     return 0.5 * (H + H.transpose(0, 2, 1))
 
 
