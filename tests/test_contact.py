@@ -692,6 +692,48 @@ def test_an_update_refusing_a_converged_iterate_is_solved_in_the_next_iteration(
     assert float(np.max(-st.copen[np.isfinite(st.copen)])) <= 0.01 + 1e-9
 
 
+def test_the_force_criterion_may_take_an_iterate_an_update_will_refuse():
+    """SolverOptions.force_norm_before_update: an iterate that an augmented-Lagrangian update will
+    refuse is only the update's starting point, so the force criterion may take it from that
+    iteration on. On the bone-stop block with a lagged spring (Newton converging linearly, about
+    20x an iteration) and strict R_n / C_n, each updated increment made its update at iteration 5
+    (2e-3 -> 1.7e-8 N first) and 10 iterations in all; with the force criterion (1e-3) from
+    iteration 3 on, at iteration 3 and 9 in all. The states each ends on meet the strict criteria
+    either way; the multipliers taken from the less converged iterates leave the last state 2.9e-6
+    mm from the other's (the penetration tolerance is 0.01 mm)."""
+    from footfe.contact import contributions_for
+    from footfe.contact.verification import joint_model
+
+    class Lagged:  # a spring whose stiffness Newton is not told
+        def __init__(self, c, mask):
+            self.c, self.mask = c, mask
+
+        def evaluate(self, u, tangent):
+            return self.c * self.mask * u, None, True
+
+    law = ElasticFoundation(1.01, thickness=0.5, stop_stiffness=100.0, augmented=True, penetration_tol=0.01)
+    runs = {}
+    for after in (None, 2):
+        m = joint_model(gap0=0.5, gap1=0.5, force=30.0, law=law)
+        mask = np.zeros(m.n_dof)
+        mask[3 * np.flatnonzero(m.nodes[:, 2] > 1.2) + 2] = 1.0
+        recs = []
+        sol = solve(m, SolverOptions(residual_tol=1e-6, displacement_tol=1e-6, force_norm_tol=1e-3,
+                                     force_norm_before_update=after, max_iterations=40),
+                    contributions=contributions_for(m) + [Lagged(0.1, mask)], on_increment=recs.append)
+        assert sol.converged
+        # an update shows as a residual that jumps after a fall
+        updated = [(r, next(i for i in range(1, len(r.residuals)) if r.residuals[i] > 10 * r.residuals[i - 1]))
+                   for r in recs if any(b > 10 * a for a, b in zip(r.residuals, r.residuals[1:]))]
+        assert len(updated) >= 5
+        assert all("force-norm" not in r.reason for r, _ in updated)  # each ends on the strict criteria
+        runs[after] = (sol, [(r.iterations, i) for r, i in updated])
+    (plain, n_plain), (early, n_early) = runs[None], runs[2]
+    assert all(n == (10, 5) for n in n_plain), n_plain  # the update made at iteration 5 (its residual jumps at 6)
+    assert all(n == (9, 3) for n in n_early), n_early
+    assert np.abs(early.u - plain.u).max() <= 1e-3 * law.penetration_tol
+
+
 def test_augmented_stop_needs_a_stop():
     with pytest.raises(ModelError, match="stop_stiffness"):
         ElasticFoundation(1.01, augmented=True)

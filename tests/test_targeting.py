@@ -486,6 +486,26 @@ def test_a_resumed_search_from_a_state_past_the_target_unloads_on_its_first_incr
     assert loads[0] < t1 * (1 - 1e-6) and r.tmf < t1  # before: loads[0] == t1, a step of no load
 
 
+def test_an_unloading_trial_ends_at_its_first_state_inside_the_tolerance():
+    """Unloading from a state 20 % over the target, with a 10 % tolerance: the trial stops at its
+    first increment whose GRF is inside the band, short of its guess (the GRF / TMF ratio's), as a
+    loading trial stops at its first state inside it."""
+    toy = _Toy(initial_increment=0.05)
+    solver = NewtonSolver(toy.model, SolverOptions())
+    first = find_tmf(toy, solver, target=1.2, rel_tol=0.01, tmf0=0.5)
+    assert first.converged
+    t1, g1 = first.tmf, float(first.grf[2])
+    resumed = NewtonSolver(toy.model, SolverOptions(), u0=solver.u.copy())
+    resumed.f_prev = toy.loads(t1).vector(toy.model.n_dof)
+    seen = []
+    r = find_tmf(toy, resumed, target=1.0, rel_tol=0.1, tmf0=t1, progress=lambda rec, tmf, g: seen.append((tmf, g)))
+    assert r.converged and abs(r.grf[2] - 1.0) <= 0.1, r.message
+    guess = t1 * 1.0 / g1  # where the unloading trial was heading
+    assert r.tmf > guess * 1.02 and len(r.history) == 1
+    # every state before the last was outside the band, the last inside it
+    assert all(g > 1.1 for _, g in seen[:-1]) and abs(seen[-1][1] - 1.0) <= 0.1, seen
+
+
 def test_a_resumed_state_already_on_the_target_is_not_solved_again():
     """Resumed at a state within the tolerance with its own TMF as the guess (a run stopped after
     its last increment), the search has nothing to do: no increment (a trial of no load re-solved

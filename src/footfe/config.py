@@ -204,7 +204,8 @@ class SolverConfig(_Strict):
         "leaves ~0.1 N that ABAQUS's 0.02 q (~0.01 N here) never accepts; null: ABAQUS's criteria only"))
     force_norm_after: int | None = Field(4, ge=1, description=(
         "the iteration after which force_norm_tol may accept an increment that is not the last of its TMF "
-        "trial (the last, whose state is reported, and the augmentation updates keep 9); null: 9. Coarse "
+        "trial (the last, whose state is reported, and the augmentation updates keep 9), and an iterate that "
+        "an augmentation update will refuse (its starting point, never reported); null: 9. Coarse "
         "baseline on one mesh (session 21): 76 iterations instead of 91 (solve and results 106 s instead of "
         "132 s), the same TMF within 0.2 N and the same peak pressures to 0.1 kPa; 2 instead of 4: 75"))
     stall_step: float | None = Field(0.1, gt=0, lt=1, description=(

@@ -327,7 +327,7 @@ def solver_options(cfg: Config):
 
     c = cfg.solver
     return SolverOptions(residual_tol=c.residual_tol, displacement_tol=c.displacement_tol,
-                         force_norm_tol=c.force_norm_tol, force_norm_after=c.force_norm_after, max_iterations=c.max_iterations,
+                         force_norm_tol=c.force_norm_tol, force_norm_after=c.force_norm_after, force_norm_before_update=c.force_norm_after, max_iterations=c.max_iterations,
                          status_refusals=c.status_refusals, stall_step=c.stall_step,
                          divergence_checks=c.divergence_checks, easy_iterations=c.easy_iterations, growth=c.growth, growth_after=c.growth_after,
                          max_correction=c.max_correction,

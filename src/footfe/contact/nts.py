@@ -439,6 +439,7 @@ class NodeToSurface:
         self.reach = np.full(nq, np.inf)
         self.h_max = np.inf
         self._prefer = None
+        self._search_cache = None  # (points, facets, prefer, projection) of the last search (see _search)
         proj0 = self._project(X)
         gap0 = proj0.gap
         self.t_c = self.law.thicknesses(np.where(np.isfinite(gap0), gap0, 0.0)) if self.law.uses_thickness() else np.zeros(nq)
@@ -543,6 +544,14 @@ class NodeToSurface:
     def _search(self, x: np.ndarray, xs: np.ndarray) -> Projection:
         """Finite-sliding projection of the points ``xs`` on the master facets at positions ``x``."""
         v = x[self.tris]
+        # the line search's accepted point is evaluated again for its tangent (after its residual
+        # alone): the same points on the same facets project as they did, so that search is not
+        # repeated (the standard foot's pad: about 0.2 s an iteration). With the preference the
+        # search left, a repeated search picks what it picked: each pick is then its own preference.
+        c = self._search_cache
+        if c is not None and c[2] is self._prefer and np.array_equal(c[0], xs) and np.array_equal(c[1], v):
+            pr = c[3]
+            return Projection(pr.tri.copy(), pr.bary.copy(), pr.normal.copy(), pr.gap.copy())
         edge = float(np.linalg.norm(v[:, [1, 2, 0]] - v, axis=2).max())
         reach = float(self.reach.max()) if len(self.reach) else 0.0
         radius = reach + (self.h_max if np.isfinite(self.h_max) else 4 * self.h_edge) + edge
@@ -553,6 +562,7 @@ class NodeToSurface:
         ok = pr.tri >= 0
         if ok.any():
             pr.bary[ok] = _plane_coordinates(xs[ok], x[self.tris[pr.tri[ok]]])
+        self._search_cache = (xs.copy(), v, self._prefer, Projection(pr.tri.copy(), pr.bary.copy(), pr.normal.copy(), pr.gap.copy()))
         return pr
 
     def _anchor_position(self, tri, bary, x):
@@ -823,6 +833,7 @@ class NodeToSurface:
         if self.small is not None:
             self.small = (np.asarray(h["small_tri"], np.int64).copy(), np.asarray(h["small_bary"], float).copy())
         self._prefer = np.asarray(h["prefer"], np.int64).copy() if "prefer" in h else None
+        self._search_cache = None
         self._accepted = True
         self._small_conv, self._off_conv = self.small, self.off
         self._status_check = self.status_conv.copy()
@@ -895,11 +906,20 @@ class NodeToSurface:
             return StatusChange(f"contact pair {self.pair.name!r}: {changed} contact point(s) opened or closed in the last iteration")
         return None
 
+    def update_pending(self) -> bool:
+        """check_iteration would update the multipliers at the last evaluation (asked without
+        making the update: footfe.solver.newton lets the force criterion take such an iterate
+        early, SolverOptions.force_norm_before_update)."""
+        return self.augment and self._last is not None and self._wants_update(self._excess(self._last))
+
+    def _wants_update(self, worst: float) -> bool:
+        return (worst > 1.0 or (self.force_augment and worst > 0.0)) and self._n_aug < self.law.max_augmentations
+
     def _uzawa_update(self, last) -> str | None:
         """The multipliers' augmented-Lagrangian (Uzawa) update from the evaluation ``last``, if
         its penetration asks for one and this increment has one left; what it did, or None."""
         worst = self._excess(last)
-        if not ((worst > 1.0 or (self.force_augment and worst > 0.0)) and self._n_aug < self.law.max_augmentations):
+        if not self._wants_update(worst):
             return None
         closed = last["status"] > 0
         self._n_aug += 1
@@ -1038,6 +1058,9 @@ class TwoPass:
     def full_step_evaluated(self):
         for c in self.passes:
             c.full_step_evaluated()
+
+    def update_pending(self) -> bool:
+        return any(c.update_pending() for c in self.passes)
 
     def check_iteration(self):
         # every pass, so that both update their multipliers in the same iterate

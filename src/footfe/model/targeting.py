@@ -140,7 +140,12 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
             if not loading:
                 if checkpoint:
                     checkpoint(u, points[-1][0])
-                return None
+                # an unloading trial ends, as a loading one does, at its first state inside the
+                # tolerance: at standard the GRF is not monotonic in the TMF near the target (one
+                # unloading trial, session 34: 4994.0 N -> 623.3 N, 4982.6 N -> 633.8 N, 4959.9 N ->
+                # 624.1 N, 4914.5 N -> 627.5 N, on to its guess) and each further increment costs 5
+                # iterations or more
+                return t if abs(points[-1][1] - target) <= rel_tol * target else None
             if points[-1][1] > target * (1 + rel_tol):
                 overshot = True  # past the tolerance: the search goes back to ``back`` (no checkpoint of it)
                 return StopAsIs()

@@ -71,6 +71,13 @@ class SolverOptions:
     # path to its end, whose state is accepted as before (measured: a coarse push-off baseline took
     # 76 iterations with 4 instead of 91, and ended at the same TMF and peak pressures)
     force_norm_after: int | None = None
+    # the iteration after which the force criterion may take an iterate that an augmented-Lagrangian
+    # update will refuse (a contribution's update_pending()), in any increment: that iterate is
+    # the update's starting point, never a reported state. The settling's update steps otherwise
+    # met ABAQUS's criteria only past slow_after, the load unchanged making C_n Du tiny: at
+    # standard, iterations 4-10 of an update step at 4.6-6.8e-3 N (||R|| / ||F|| 1.7e-5 -> 5.9e-6)
+    # before the update at iteration 10 (session 34). None: as any other iterate
+    force_norm_before_update: int | None = None
     displacement_tol: float = 1e-2  # ABAQUS C_n^alpha
     max_iterations: int = 16
     # mm: a Newton correction moving any DOF further than this is scaled down to it before the line
@@ -874,7 +881,15 @@ def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt,
         c_next = c_max * r_max / rec.residuals[-2] if it > 1 and 0 < r_max < rec.residuals[-2] else np.inf
         small_c = min(c_max, c_next) <= opt.displacement_tol * max(du_max, 1e-300)
         refused_update = False
-        if (res_ok and (small_c or settled)) or r_max <= 1e-13 * max(q, 1e-300) or (q == 0 and r_max == 0):
+        converged = (res_ok and (small_c or settled)) or r_max <= 1e-13 * max(q, 1e-300) or (q == 0 and r_max == 0)
+        if (not converged and opt.force_norm_before_update is not None and it > opt.force_norm_before_update
+                and opt.force_norm_tol is not None and f2 > 0 and r2 <= opt.force_norm_tol * f2
+                and system.hook("update_pending")):
+            # within the force criterion, and an augmented-Lagrangian update will refuse this
+            # iterate anyway (SolverOptions.force_norm_before_update): the update is made here
+            refusal = system.refusal()
+            refused_update = refusal is not None and not getattr(refusal, "status_only", False)
+        elif converged:
             stall_note = (f"stalled: the line search cut iteration {it} to s = {s:.2g} with |R|max {r_max:.3g} N "
                           f"within the slow tolerance ({opt.residual_tol_slow:g} q)") if (
                               stalled and it <= opt.slow_after and r_max > opt.residual_tol * q) else ""
