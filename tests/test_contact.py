@@ -389,6 +389,35 @@ def test_friction_blocks_merged_onto_the_pressure_block_keep_the_tangent_exact()
     assert err <= 1e-6, err
 
 
+def test_a_search_at_the_state_just_searched_is_reused_and_gives_the_same_forces_and_tangent(monkeypatch):
+    """The line search evaluates its accepted point again for the tangent: the finite-sliding
+    search at an unchanged state is not repeated (one search, not two), and the forces and the
+    tangent are those of a pair that searched afresh."""
+    import dataclasses
+
+    import footfe.contact.nts as nts
+    from footfe.contact.verification import joint_model
+
+    m = joint_model(gap0=0.2, gap1=0.6, law=Hard(stiffness=50.0))
+    inter = Interaction("F", Hard(stiffness=50.0), Coulomb(0.3, stick_slope=20.0, tangent="consistent"))
+    pair = dataclasses.replace(m.contact_pairs[0], interaction=inter, small_sliding=False, formulation="NODE TO SURFACE")
+    a, b = nts.NodeToSurface(m, pair), nts.NodeToSurface(m, pair)
+    u = np.zeros((m.n_nodes, 3))
+    u[m.nodes[:, 2] > 1.0 + 1e-9] = [0.03, -0.01, -0.25]
+    u = u.ravel()
+    calls = []
+    real = nts.project_points
+    monkeypatch.setattr(nts, "project_points", lambda *x, **k: calls.append(1) or real(*x, **k))
+    a.evaluate(u, False)
+    fa, Ka, _ = a.evaluate(u, True)
+    assert len(calls) == 1
+    fb, Kb, _ = b.evaluate(u, True)
+    assert len(calls) == 2
+    assert np.array_equal(fa, fb) and abs(Ka.tocsr() - Kb.tocsr()).max() == 0.0
+    a.evaluate(u + 1e-3, True)  # another state: searched
+    assert len(calls) == 3
+
+
 def _cylinder_joint(renew: bool):
     """A bone-like sector r 5..8 mm inside a shell r 8.5..11 mm (common axis z, gap 0.5 mm),
     elastic-foundation contact of its outer face (slave) on the shell's inner face (master)."""
