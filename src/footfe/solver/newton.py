@@ -991,8 +991,8 @@ def _line_search(system, u, delta, free, f_ext, opt, R0_free, tangent: bool = Tr
 
     Returns (s, f_int, K) at the accepted point (K None without ``tangent``). With the search on,
     its trial points are evaluated for their residual alone and the tangent once, at the point
-    it accepts: on the standard push-off a residual costs 0.6 s and a tangent 2.9 s, and 80 of 194
-    iterations tried 1-3 points (109 tangents that no iteration used, session 33). Inverted trial
+    it accepts: 80 of session 33's 194 standard push-off iterations tried 1-3 points, 109 tangents
+    (2.9 s each then) that no iteration used; a residual costs 0.6 s, a tangent now 2.4 s. Inverted trial
     states are halved away; if even s = 1/16 inverts elements, InvertedElementsError propagates
     (-> cutback).
     """
