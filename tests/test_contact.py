@@ -311,12 +311,9 @@ def test_rounded_return_map_is_c1_and_its_derivatives_are_central_differences():
     assert np.allclose(r.dtau_dp, fd, atol=1e-6)
 
 
-@pytest.mark.parametrize("formulation,small_sliding", [("NODE TO SURFACE", False), ("NODE TO SURFACE", True),
-                                                        ("SURFACE TO SURFACE", False)])
-@pytest.mark.parametrize("slide,rounding", [(5e-4, 0.0), (5e-2, 0.0), (3e-2, 0.8)])  # sticking / slipping / rounded
-def test_consistent_friction_tangent_equals_central_difference(formulation, small_sliding, slide, rounding):
-    """With ``tangent='consistent'`` the frictional pair's tangent is the derivative of its forces,
-    the tangent plane's rotation with a tilted, bent master included (without it: 4-8 % off)."""
+def _anchored_frictional_joint(rounding=0.0, small_sliding=False, formulation="NODE TO SURFACE"):
+    """The joint block pressed 0.25 mm together and its closed points anchored there, with
+    consistent Coulomb friction: (model, contribution, upper block's nodes, that state)."""
     import dataclasses
 
     from footfe.contact.nts import NodeToSurface
@@ -333,6 +330,16 @@ def test_consistent_friction_tangent_equals_central_difference(formulation, smal
     c.begin_increment(u0)
     c.accept_increment(u0)  # closed points anchored here
     c.begin_increment(u0)
+    return m, c, up, u0
+
+
+@pytest.mark.parametrize("formulation,small_sliding", [("NODE TO SURFACE", False), ("NODE TO SURFACE", True),
+                                                        ("SURFACE TO SURFACE", False)])
+@pytest.mark.parametrize("slide,rounding", [(5e-4, 0.0), (5e-2, 0.0), (3e-2, 0.8)])  # sticking / slipping / rounded
+def test_consistent_friction_tangent_equals_central_difference(formulation, small_sliding, slide, rounding):
+    """With ``tangent='consistent'`` the frictional pair's tangent is the derivative of its forces,
+    the tangent plane's rotation with a tilted, bent master included (without it: 4-8 % off)."""
+    m, c, up, u0 = _anchored_frictional_joint(rounding, small_sliding, formulation)
     u = u0.reshape(-1, 3).copy()
     u[up] += [slide, -0.5 * slide, 0.0]
     lo = ~up
@@ -359,22 +366,7 @@ def test_friction_blocks_merged_onto_the_pressure_block_keep_the_tangent_exact()
     pressure block (one element matrix instead of three); one anchored elsewhere keeps its own.
     With 2 of the 6 closed points slid onto another facet, the tangent is the central difference
     of the forces either way (measured 6.5e-10)."""
-    import dataclasses
-
-    from footfe.contact.nts import NodeToSurface
-    from footfe.contact.verification import joint_model
-
-    m = joint_model(gap0=0.2, gap1=0.6, law=Hard(stiffness=50.0))
-    inter = Interaction("F", Hard(stiffness=50.0), Coulomb(0.3, stick_slope=20.0, tangent="consistent"))
-    pair = dataclasses.replace(m.contact_pairs[0], interaction=inter, small_sliding=False, formulation="NODE TO SURFACE")
-    c = NodeToSurface(m, pair)
-    up = m.nodes[:, 2] > 1.0 + 1e-9
-    u0 = np.zeros((m.n_nodes, 3))
-    u0[up, 2] = -0.25
-    u0 = u0.ravel()
-    c.begin_increment(u0)
-    c.accept_increment(u0)
-    c.begin_increment(u0)
+    m, c, up, u0 = _anchored_frictional_joint()
     u = u0.reshape(-1, 3).copy()
     u[up] += [5e-2, -2.5e-2, 0.0]
     u = u.ravel()

@@ -236,6 +236,16 @@ class _LaggedNodeSpring(_LaggedSpring):
         return self.c * self.mask * u, None, True
 
 
+def _pressed_cube():
+    """The 2-cell cube on its base, its top pressed with 0.5 N a node in one increment, and the
+    node at the middle of its top face."""
+    nodes, tets, mat = _cube(cells=2)
+    z0, z1 = faces(nodes, 2, 0.0), faces(nodes, 2, 1.0)
+    st = Step("s", Boundary.fixed(np.repeat(z0, 3), np.tile([0, 1, 2], len(z0))),
+              NodalLoads(3 * z1 + 2, np.full(len(z1), -0.5)), Incrementation(1.0, 1.0, 0.5, 1.0))
+    return Model(nodes, [SolidBlock("c", tets, mat)], steps=[st]), int(z1[len(z1) // 2])
+
+
 class _HiddenKink:
     """A spring c (u_z - z0) at one node that saturates at +-F, its stiffness hidden from Newton:
     where the solution lies inside its stiff range, every correction overshoots it and the line
@@ -257,12 +267,7 @@ def test_a_stalled_line_search_within_the_slow_tolerance_ends_the_increment_as_s
     iterations, the residual creeping 2.6e-3 -> 1.6e-3 N at s = 0.08-0.10; with it, the first
     stalled iteration within R_p (the 7th) ends it, 2.6e-3 N, and the states differ by 1.7e-4 of
     the largest displacement (tolerance 1e-3)."""
-    nodes, tets, mat = _cube(cells=2)
-    z0, z1 = faces(nodes, 2, 0.0), faces(nodes, 2, 1.0)
-    st = Step("s", Boundary.fixed(np.repeat(z0, 3), np.tile([0, 1, 2], len(z0))),
-              NodalLoads(3 * z1 + 2, np.full(len(z1), -0.5)), Incrementation(1.0, 1.0, 0.5, 1.0))
-    model = Model(nodes, [SolidBlock("c", tets, mat)], steps=[st])
-    node = int(z1[len(z1) // 2])
+    model, node = _pressed_cube()
     free = solve(model, SolverOptions())  # where the kink is put: the cube's own solution there
     kink = [_HiddenKink(1e3, 1e-2, node, free.u.reshape(-1)[3 * node + 2])]
     runs = {}
@@ -281,17 +286,12 @@ def test_a_stalled_line_search_within_the_slow_tolerance_ends_the_increment_as_s
 
 
 def test_a_failed_increment_says_where_its_largest_residual_sat():
-    nodes, tets, mat = _cube(cells=2)
-    z0, z1 = faces(nodes, 2, 0.0), faces(nodes, 2, 1.0)
-    st = Step("s", Boundary.fixed(np.repeat(z0, 3), np.tile([0, 1, 2], len(z0))),
-              NodalLoads(3 * z1 + 2, np.full(len(z1), -0.5)), Incrementation(1.0, 1.0, 0.5, 1.0))
-    model = Model(nodes, [SolidBlock("c", tets, mat)], steps=[st])
-    node = int(z1[len(z1) // 2])
+    model, node = _pressed_cube()
     strict = SolverOptions(residual_tol=1e-12, residual_tol_slow=1e-12, displacement_tol=1e-12, max_iterations=8)
     recs = []
     sol = solve(model, strict, contributions=[_LaggedNodeSpring(1e3, node, model.n_dof)], on_increment=recs.append)
     assert not sol.converged
-    x = nodes[node]
+    x = model.nodes[node]
     assert f"largest residual at node {node} ({x[0]:.1f}, {x[1]:.1f}, {x[2]:.1f}) mm [c]" in recs[0].reason
     assert recs[0].residual_nodes.count(node) >= 6 and len(recs[0].residual_nodes) == 8
 
