@@ -30,11 +30,13 @@ def _traced(init):
     def wrapped(self, model, options=None, contributions=None, u0=None, on_increment=None, **kw):
         def report(rec, inner=on_increment, x=model.nodes):
             print(f"[trace] inc {rec.increment} dt {rec.dt:.4g} conv {rec.converged} its {rec.iterations}", flush=True)
-            for i, (r, nd, fr, ls, cs) in enumerate(zip(rec.residuals, rec.residual_nodes, rec.force_ratios,
-                                                        rec.line_steps, rec.correction_scales)):
+            for i, (r, nd, fr, ls, cs, cn) in enumerate(zip(rec.residuals, rec.residual_nodes, rec.force_ratios,
+                                                            rec.line_steps, rec.correction_scales, rec.correction_nodes)):
                 p = x[nd] if nd >= 0 else (np.nan,) * 3
+                q = x[cn] if cn >= 0 else (np.nan,) * 3
                 print(f"[trace]   it {i + 1:2d} |R|max {r:9.3e} at {nd:6d} ({p[0]:6.1f},{p[1]:6.1f},{p[2]:6.1f})  "
-                      f"ratio {fr:.2e} s {ls:.2f} cap {cs:.2f}", flush=True)
+                      f"ratio {fr:.2e} s {ls:.2f} cap {cs:.2f} |du|max at {cn:6d} ({q[0]:6.1f},{q[1]:6.1f},{q[2]:6.1f})",
+                      flush=True)
             if inner:
                 inner(rec)
 

@@ -755,6 +755,44 @@ def test_the_force_criterion_may_take_an_iterate_an_update_will_refuse():
     assert np.abs(early.u - plain.u).max() <= 1e-3 * law.penetration_tol
 
 
+def test_lagged_multipliers_are_updated_as_an_increment_is_accepted_and_the_next_absorbs_them():
+    """NodeToSurface.lagged_augment: no iterate is refused (each increment converges on the plain
+    iterations), and the multipliers become the stop's pressure as the increment is accepted. On
+    the linear bone stop one Uzawa update is exact: pressed by 30 N in two increments with the
+    lag on, the penetration left by the plain penalty (0.287 mm at 30 N) is gone after one more
+    increment at the same load, within the solver's tolerance, and the pair carries the load once."""
+    from dataclasses import replace
+
+    from footfe.contact.verification import joint_model
+    from footfe.model.model import Incrementation
+    from footfe.solver.newton import NewtonSolver
+
+    law = ElasticFoundation(1.01, thickness=0.5, stop_stiffness=100.0, augmented=False, penetration_tol=0.01)
+    m = joint_model(gap0=0.5, gap1=0.5, force=30.0, law=law)
+    recs = []
+    solver = NewtonSolver(m, SolverOptions(residual_tol=1e-6, displacement_tol=1e-6), on_increment=recs.append)
+    (c,) = solver.system.contributions
+    c.lagged_augment = True
+    assert solver.run_step(m.steps[0]).converged  # two increments, 15 N and 30 N
+    pen = float(np.max(-c.state.copen[np.isfinite(c.state.copen)]))
+    # each increment began from the last one's multipliers: under the plain penalty's penetration,
+    # over the tolerance (the last increment's load change is the stop's penalty's alone)
+    assert 0.01 < pen < 0.5 * (30.0 - 1.01) / 101.01
+    closed = c.state.cpress > 0
+    # the multiplier is the stop's share of the pressure: the layer, squeezed through, carries
+    # E_c (t + h) / t of it
+    h = -c.state.copen[closed]
+    assert np.allclose(c.lam_conv[closed], c.state.cpress[closed] - 1.01 * (0.5 + h) / 0.5, rtol=1e-6)
+    again = replace(m.steps[0], name="again", incrementation=Incrementation(1.0, 1.0, 1.0, 1.0))
+    assert solver.run_step(again).converged
+    # one Uzawa step on this law leaves (E_c / t) / (k + E_c / t) = 2 % of the penetration (the
+    # layer's pressure grows with it too): within the 0.01 mm tolerance
+    pen1 = float(np.max(-c.state.copen[np.isfinite(c.state.copen)]))
+    assert pen1 <= 1.2 * pen * (1.01 / 0.5) / (100.0 + 1.01 / 0.5) and pen1 <= 0.01
+    assert c.state.total_normal == pytest.approx(30.0, rel=1e-6)
+    assert all("augmented-Lagrangian" not in r.reason for r in recs)
+
+
 def test_augmented_stop_needs_a_stop():
     with pytest.raises(ModelError, match="stop_stiffness"):
         ElasticFoundation(1.01, augmented=True)

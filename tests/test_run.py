@@ -109,7 +109,8 @@ def test_each_converged_increment_reports_its_tmf_and_grf_so_far(run_dir):
     TMF and the vertical GRF reached, and the last one the GRF the summary reports."""
     import re
 
-    lines = [ln for ln in (run_dir / "run.log").read_text().splitlines() if "[baseline] tmf trial" in ln]
+    # (the trial's increments, the controlled landing's and the augmentation updates')
+    lines = [ln for ln in (run_dir / "run.log").read_text().splitlines() if "[baseline] " in ln and ": inc " in ln]
     rows = [re.search(r"TMF ([\d.]+) N, GRF (-?[\d.]+) N", ln) for ln in lines if "cutback" not in ln]
     assert rows and all(rows), lines[:3]
     s = json.loads((run_dir / "baseline" / "summary.json").read_text())
@@ -239,9 +240,11 @@ def test_pushoff_loads_the_forefoot_with_physiological_pressures(pushoff_dir):
     sub-MTH2 peak under the barefoot in-vivo 0.36 +/- 0.10 MPa (a soft pad lowers it) but above
     0.1 MPa, and the toe-flexors-off case loading the toes less and the heads more (thesis).
 
-    "The heads more" is asserted on the sub-MTH peak pressures, the thesis's measure. On the 17 runs
-    kept from sessions 11-16 they rose by 3-13 % (MTH2 and the highest head; 11-13 % with session
-    16's model). The heads' summed *force* does not move reliably: the toes' lost load goes mostly
+    "The heads more" is asserted on the sub-MTH peak pressures, the thesis's measure: MTH2's and
+    their mean over the five heads. On the 17 runs kept from sessions 11-16 they rose by 3-13 %
+    (MTH2 and the highest head; 11-13 % with session 16's model). The highest head is now MTH5, at
+    the lateral border, and its peak barely moves with the toe flexors (session 35, two fresh runs:
+    307.6 -> 307.7 and 307.4 -> 305.2 kPa) while MTH1-4 rise by 1-10 %: its max is no measure. The heads' summed *force* does not move reliably: the toes' lost load goes mostly
     to the midfoot (82-88 -> 120 N with session 16's model; the long toe flexors also hold the arch
     up), and the heads' share changed by -12 to +16 N between meshes of the same phantom."""
     toes, peak2, peak = {}, {}, {}
@@ -255,7 +258,7 @@ def test_pushoff_loads_the_forefoot_with_physiological_pressures(pushoff_dir):
         assert heads + toes[name] >= 0.8 * total, f
         assert 100.0 < r["MTH2"]["peak_pressure_kPa"] < 460.0
         peak2[name] = r["MTH2"]["peak_pressure_kPa"]
-        peak[name] = max(r[f"MTH{k}"]["peak_pressure_kPa"] for k in range(1, 6))
+        peak[name] = np.mean([r[f"MTH{k}"]["peak_pressure_kPa"] for k in range(1, 6)])
     assert toes["toe_flexors_off"] < toes["baseline"], toes
     assert peak2["toe_flexors_off"] > peak2["baseline"], peak2
     assert peak["toe_flexors_off"] > peak["baseline"], peak

@@ -6,7 +6,7 @@ reaction is a nonlinear, smaller-than-one fraction of their total force, as in t
 """
 
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pytest
@@ -46,8 +46,9 @@ class _Toy:
 
 
 def test_the_monitored_trial_lands_the_grf_on_its_target_within_1_percent():
-    """One trial: the GRF monitor stops the step where the secant through its last two
-    increments puts the target, whatever the guess (the step runs towards 10 x it)."""
+    """One trial: the GRF monitor stops the step once the landing it predicts is about one
+    increment ahead, whatever the guess (the step runs towards 10 x it), and the controlled step
+    lands the GRF on the target from there."""
     toy = _Toy(initial_increment=0.05)
     recs = []
     solver = NewtonSolver(toy.model, SolverOptions(), on_increment=recs.append)
@@ -57,7 +58,9 @@ def test_the_monitored_trial_lands_the_grf_on_its_target_within_1_percent():
     assert abs(r.grf[2] - 1.0) <= 0.01
     tmf, grf = np.array(r.history).T
     assert 0.3 < grf[0] / tmf[0] < 0.9  # the ground takes only part of the load, as in the foot
-    assert len(r.history) == 1 and tmf[0] > 0.5 * 1.5  # past the guess, in one trial
+    assert len(r.history) == 2 and tmf[0] > 0.5 * 1.5  # past the guess, in one trial, then landed
+    assert grf[0] < 0.99 and grf[1] == pytest.approx(1.0, abs=1e-4)
+    assert {x.step for x in recs} == {"tmf trial 1", "tmf landing"}
     # a checkpoint after every converged increment, the last one the final state (a resume's start)
     assert len(saved) == len([x for x in recs if x.converged])
     assert np.array_equal(saved[-1][0], solver.u) and saved[-1][1] == pytest.approx(r.tmf, rel=1e-12)
@@ -83,35 +86,51 @@ def test_secant_trials_reach_the_target_grf_within_1_percent_without_the_monitor
 
 def test_a_failed_trial_reports_the_load_its_kept_state_carries():
     """A trial that stops part-way keeps its last converged increment: the TMF and GRF reported
-    are that state's, not the last converged trial's (which the displacement no longer shows).
-    A second search continues from the solver's state."""
-    toy = _Toy()
+    are that state's, not the last converged trial's (which the displacement no longer shows)."""
+    toy = _Toy(max_increments=2)  # trial 1, towards 10 x 0.5 N, stops after two increments
     solver = NewtonSolver(toy.model, SolverOptions())
-    first = find_tmf(toy, solver, target=10.0, rel_tol=0.01, tmf0=0.5, max_trials=1)
-    (t1, g1), = first.history
-    assert np.isclose(t1, 5.0)  # the target is out of reach: trial 1 ran to 10 x its guess
-    toy.max_increments = 2  # the unloading trial to 1.5 N stops part-way
-    r = find_tmf(toy, solver, target=10.0, rel_tol=0.01, tmf0=1.5, max_trials=1)
+    r = find_tmf(toy, solver, target=1.0, rel_tol=0.01, tmf0=0.5)
     assert not r.converged
     last = solver.summaries[-1]
-    reached = t1 + (1.5 - t1) * last.time_reached / last.period
+    reached = 5.0 * last.time_reached / last.period
     assert 0 < last.time_reached < last.period
     assert np.isclose(r.tmf, reached, rtol=1e-9), (r.tmf, reached)
-    assert np.isclose(r.grf[2], toy.grf(solver.reactions())[2])
-    assert r.grf[2] < g1
-    # the message's one decimal, not its string: 3.25 N prints as 3.2 or 3.3 with the last bit
+    assert np.isclose(r.grf[2], toy.grf(solver.reactions())[2]) and r.grf[2] > 0
+    # the message's one decimal, not its string: a TMF that prints as 0.2 or 0.3 with the last bit
     said = re.search(r"last converged increment, TMF ([\d.]+) N", r.message)
     assert said and abs(float(said.group(1)) - reached) <= 0.05 + 1e-9, r.message
+
+
+def test_a_failed_landing_reports_the_load_its_kept_state_carries():
+    """The controlled landing that cannot converge (here: one iteration allowed once the trial
+    is over) keeps the trial's state; the TMF reported is the load that state carries."""
+    toy = _Toy(initial_increment=0.05)
+    solver = NewtonSolver(toy.model, SolverOptions())
+    msgs = []
+
+    def log(m, solver=solver):
+        msgs.append(m)
+        if m.startswith("TMF trial 1"):
+            solver.options = replace(solver.options, max_iterations=1)
+    r = find_tmf(toy, solver, target=1.0, rel_tol=0.001, tmf0=0.5, log=log)
+    assert not r.converged and "did not converge" in r.message, r.message
+    (t1, g1), = r.history
+    unit = toy.loads(1.0).vector(toy.model.n_dof)
+    assert np.isclose(r.tmf, solver.f_prev @ unit / (unit @ unit), rtol=1e-12) and np.isclose(r.tmf, t1, rtol=1e-12)
+    assert np.isclose(r.grf[2], g1) and g1 < 0.999
 
 
 def test_a_later_trial_starts_with_the_increment_the_last_one_ended_on():
     """Trial 2 starts with the load increment (in N of TMF) trial 1 ended on, not with its own
     step's initial fraction (the foot's stiffness does not reset between trials), and goes no
     further than its guess, half way to the step's end (the monitor lands it from there)."""
-    toy = _Toy(initial_increment=0.05)
+    toy = _Toy(initial_increment=0.02)
     recs = []
     solver = NewtonSolver(toy.model, SolverOptions(), on_increment=recs.append)
-    r = find_tmf(toy, solver, target=1.0, rel_tol=0.001, tmf0=0.1, max_trials=2, reach=4.0)
+    # a target so far that trial 1 ends under 1 % of it (the foot not yet on the pad): a second
+    # load trial, not the controlled landing
+    r = find_tmf(toy, solver, target=1000.0, rel_tol=0.001, tmf0=0.1, max_trials=2, reach=4.0)
+    assert not r.converged and "not on the pad" in r.message, r.message
     (t1, _), _ = r.history
     assert np.isclose(t1, 0.4)  # trial 1 ran to its reach, 4 x 0.1 N, short of the target
     first = [x for x in recs if x.step == "tmf trial 1" and x.converged]
@@ -123,15 +142,20 @@ def test_a_later_trial_starts_with_the_increment_the_last_one_ended_on():
     assert np.isclose(second[0].dt * (end2 - t1), min(carried, (end2 - t1) / 2), rtol=1e-9), (second[0].dt, carried, t1, end2)
 
 
-def test_an_overshooting_increment_is_undone_and_the_target_reached_by_loading_on():
+def test_an_overshooting_increment_is_undone_and_the_target_landed_from_the_state_under_it(monkeypatch):
     """An increment that lands the GRF past the tolerance is not unloaded from: the search goes
     back to the last converged increment under the target (its displacements and contact history)
-    and loads on from there to the chord's TMF, in one increment. Checked against a search whose
-    step ends exactly at the TMF found: the same state (monotonic loading, nothing unloaded)."""
+    and the controlled step lands the target from there, in one increment. Checked against a
+    step straight to the TMF found: the same state (monotonic loading, nothing unloaded). (The
+    trial hands over to the controlled step before it can overshoot a smooth GRF: the hand-over
+    is switched off here, so the trial lands on its own prediction and overshoots a 1e-4 band.)"""
+    import footfe.model.targeting as targeting
+
+    monkeypatch.setattr(targeting, "SWITCH_REACH", 0.0)
     toy = _Toy(initial_increment=0.05)
     recs, msgs, saved = [], [], []
     solver = NewtonSolver(toy.model, SolverOptions(), on_increment=recs.append)
-    r = find_tmf(toy, solver, target=1.0, rel_tol=1e-4, tmf0=1.0, max_trials=4, log=msgs.append,
+    r = find_tmf(toy, solver, target=1.0, rel_tol=1e-4, tmf0=1.0, log=msgs.append,
                  checkpoint=lambda u, t: saved.append(t))
     assert r.converged and abs(r.grf[2] - 1.0) <= 1e-4, r.message
     assert "over the target by more than 0.0%: back to the converged increment" in msgs[0], msgs
@@ -139,60 +163,15 @@ def test_an_overshooting_increment_is_undone_and_the_target_reached_by_loading_o
     assert g_back < 1.0 and t_back < t_end
     # the going back is checkpointed (a resume starts from it), and only one increment loads on
     assert saved[-2] == pytest.approx(t_back, rel=1e-12) and saved[-1] == pytest.approx(t_end, rel=1e-12)
-    assert len([x for x in recs if x.step == "tmf trial 2"]) == 1
+    assert len([x for x in recs if x.step == "tmf landing"]) == 1
     unit = toy.loads(1.0).vector(toy.model.n_dof)
     assert np.isclose(solver.f_prev @ unit / (unit @ unit), r.tmf, rtol=1e-12)
     # an independent solve straight to that TMF (the toy has no history: the same equilibrium, to
-    # the force-norm criterion's 0.5 % of the residual that accepted the search's last increments:
-    # measured 1.8e-5 of the largest displacement)
+    # the force-norm criterion's 0.5 % of the residual that accepted the search's increments)
     toy2 = _Toy(initial_increment=0.05)
     ref = NewtonSolver(toy2.model, SolverOptions())
     assert ref.run_step(toy2.step("straight", r.tmf)).converged
     assert np.allclose(ref.u, solver.u, rtol=0, atol=1e-4 * np.abs(ref.u).max())
-
-
-@dataclass
-class _Jumping(_Toy):
-    """The toy whose vertical GRF jumps by ``by`` once it exceeds ``above`` (a snap-through)."""
-
-    above: float = 0.97
-    by: float = 0.2
-
-    def grf(self, reactions):
-        g = super().grf(reactions)
-        return g + np.array([0.0, 0.0, self.by]) * (g[2] > self.above)
-
-
-def test_a_grf_that_jumps_past_the_tolerance_band_is_still_landed_from_below():
-    """A GRF that jumps by 0.2 (four times the 5 % tolerance) once the state passes a threshold,
-    as a contact renewal made a two-pass push-off's jump by 23 N at the same TMF: the increment
-    that jumps past the band is undone, and the search loads on from below, accepting anywhere
-    inside the band once the overshoot has bracketed it (measured: GRF 0.958 after 2 trials)."""
-
-    toy = _Jumping(initial_increment=0.05, above=0.97)
-    solver = NewtonSolver(toy.model, SolverOptions())
-    r = find_tmf(toy, solver, target=1.0, rel_tol=0.05, tmf0=1.0)
-    assert r.converged, r.message
-    assert 0.95 <= r.grf[2] <= 0.97  # under the jump: the only states inside the band
-    assert np.isclose(toy.grf(solver.reactions())[2], r.grf[2])
-
-
-def test_a_grf_that_jumps_across_the_whole_band_fails_saying_where_and_keeps_the_state_under_it():
-    """A GRF that jumps from under the band to over it (0.92 -> 1.12 with 0.95-1.05 the band), as a
-    talar ridge snapping past the plafond's rim made a push-off's (606 -> 637 N within 0.2 N of TMF,
-    target 623.1 +- 6.2 N): every trial overshoots. The search fails after its trials, keeping the
-    converged state under the jump, and says so with that state's GRF (it said 'last 0.0 N')."""
-
-    toy = _Jumping(initial_increment=0.05, above=0.92)
-    solver = NewtonSolver(toy.model, SolverOptions())
-    r = find_tmf(toy, solver, target=1.0, rel_tol=0.05, tmf0=1.0, max_trials=4)
-    assert not r.converged
-    kept = toy.grf(solver.reactions())[2]
-    assert 0.85 < kept <= 0.92 and np.isclose(r.grf[2], kept)
-    m = re.search(r"the state kept: TMF ([\d.]+) N, vertical GRF ([\d.]+) N; at TMF ([\d.]+) N it is ([\d.]+) N", r.message)
-    assert m, r.message
-    assert float(m.group(2)) == pytest.approx(kept, abs=0.05) and float(m.group(4)) > 1.05
-    assert "snap-through" in r.message
 
 
 def test_the_last_checkpoint_is_the_state_iterated_on_after_an_early_accepted_landing():
@@ -271,19 +250,19 @@ def test_max_increment_caps_every_increment_in_n_of_tmf_and_still_lands_the_targ
 
 def test_a_resumed_search_loads_from_the_saved_state_on_its_first_increment():
     """`footfe run --resume` restarts the search from a saved state with the state's own TMF as
-    the guess: its first increment must raise the load (not re-solve the saved state in a step
-    of no load) and the trial land the target."""
+    the guess: a state on the pad short of the target is landed by the controlled step, whose
+    first increment raises the load (not a step of no load re-solving the saved state)."""
     toy = _Toy(initial_increment=0.05)
     solver = NewtonSolver(toy.model, SolverOptions())
-    part = find_tmf(toy, solver, target=1.0, rel_tol=0.01, tmf0=0.1, max_trials=1, reach=4.0)
-    (t1, g1), = part.history
-    assert np.isclose(t1, 0.4) and g1 < 0.5  # the premise: the first search stopped short of the target
+    assert solver.run_step(toy.step("part-way", 0.4)).converged
+    g1 = toy.grf(solver.reactions())[2]
+    assert 0.05 < g1 < 0.5  # the premise: on the ground, short of the target
     resumed = NewtonSolver(toy.model, SolverOptions(), u0=solver.u.copy())
-    resumed.f_prev = toy.loads(t1).vector(toy.model.n_dof)
-    loads = []
-    r = find_tmf(toy, resumed, target=1.0, rel_tol=0.01, tmf0=t1, progress=lambda rec, tmf, g: loads.append(tmf))
-    assert r.converged and abs(r.grf[2] - 1.0) <= 0.01 and len(r.history) == 1  # one trial
-    assert loads[0] > t1 * 1.01  # measured: 0.476 N after 0.4 (before: 0.4, a first trial of no load)
+    resumed.f_prev = toy.loads(0.4).vector(toy.model.n_dof)
+    loads, steps = [], []
+    r = find_tmf(toy, resumed, target=1.0, rel_tol=0.01, tmf0=0.4, progress=lambda rec, tmf, g: (loads.append(tmf), steps.append(rec.step)))
+    assert r.converged and abs(r.grf[2] - 1.0) <= 1e-4 and len(r.history) == 1, r.message
+    assert set(steps) == {"tmf landing"} and loads[0] > 0.4 * 1.01
 
 
 def test_a_resumed_search_from_a_state_with_no_grf_yet_still_loads():
@@ -437,6 +416,25 @@ def test_an_overlap_the_updates_do_not_lower_stops_them_after_one_and_says_so():
     assert any("does not reach it" in m for m in msgs), msgs
 
 
+def test_an_overlap_update_that_raises_the_overlap_is_undone_and_stops_them():
+    """A forced update after which the bones overlap more (the standard push-off, session 35:
+    1.51 -> 1.97 x the tolerance) is undone: the state before it is the one kept, on the target,
+    and the message names the overlap there and the one the update made."""
+    toy = _Toy(initial_increment=0.05)
+    aug = _Augmented(3 * len(toy.model.nodes), excess=0.9)
+    saved = []
+    solver = NewtonSolver(toy.model, SolverOptions(), contributions=[aug])
+    r = find_tmf(toy, solver, target=1.0, rel_tol=0.01, tmf0=0.5, augment=[aug],
+                 checkpoint=lambda u, t: saved.append((u.copy(), t)),
+                 overlap_excess=lambda u: 1.4 + 0.3 * aug.updates)
+    assert r.converged and abs(r.grf[2] - 1.0) <= 1e-4, r.message
+    assert aug.updates == 1 and aug.augment is False
+    assert "overlap is 1.40 x" in r.message and "took it to 1.70 x, so the state before that update is kept" in r.message, r.message
+    # the last checkpoint (a resume's start) is the state before the update, the solver's own
+    assert np.array_equal(saved[-1][0], solver.u) and np.array_equal(saved[-1][0], saved[-3][0])
+    assert saved[-1][1] == pytest.approx(r.tmf, rel=1e-12)
+
+
 def test_a_penetration_over_the_tolerance_once_the_updates_stopped_is_named_too():
     """Once the updates stop (an overlap they could not lower), the contacts' multipliers are
     frozen; a penetration over the tolerance at the end (here it grows to 1.2 once they are
@@ -470,9 +468,10 @@ def test_an_overlap_still_over_the_tolerance_after_the_last_update_is_named():
 
 def test_a_resumed_search_from_a_state_past_the_target_unloads_on_its_first_increment():
     """A state saved above the target (the push-off after its multiplier updates raised the GRF
-    1.4 % past it) resumed with its own TMF as the guess: the first trial must unload towards the
-    target from the GRF / TMF ratio, not re-solve the state in a step of no load (measured: four
-    increments of no load change before the second trial)."""
+    1.4 % past it) resumed with its own TMF as the guess: the controlled step unloads to the
+    target at once, in one increment (a step of no load re-solving the state took four increments
+    before a second trial, and an unloading trial by the GRF / TMF ratio crossed the band by luck:
+    4994.0 N -> 623.3 N, then 633.8, 624.1, 627.5 N on the standard foot, session 34)."""
     toy = _Toy(initial_increment=0.05)
     solver = NewtonSolver(toy.model, SolverOptions())
     first = find_tmf(toy, solver, target=1.2, rel_tol=0.01, tmf0=0.5)
@@ -482,28 +481,9 @@ def test_a_resumed_search_from_a_state_past_the_target_unloads_on_its_first_incr
     resumed.f_prev = toy.loads(t1).vector(toy.model.n_dof)
     loads = []
     r = find_tmf(toy, resumed, target=1.0, rel_tol=0.01, tmf0=t1, progress=lambda rec, tmf, g: loads.append(tmf))
-    assert r.converged and abs(r.grf[2] - 1.0) <= 0.01, r.message
+    assert r.converged and abs(r.grf[2] - 1.0) <= 1e-4, r.message
     assert loads[0] < t1 * (1 - 1e-6) and r.tmf < t1  # before: loads[0] == t1, a step of no load
-
-
-def test_an_unloading_trial_ends_at_its_first_state_inside_the_tolerance():
-    """Unloading from a state 20 % over the target, with a 10 % tolerance: the trial stops at its
-    first increment whose GRF is inside the band, short of its guess (the GRF / TMF ratio's), as a
-    loading trial stops at its first state inside it."""
-    toy = _Toy(initial_increment=0.05)
-    solver = NewtonSolver(toy.model, SolverOptions())
-    first = find_tmf(toy, solver, target=1.2, rel_tol=0.01, tmf0=0.5)
-    assert first.converged
-    t1, g1 = first.tmf, float(first.grf[2])
-    resumed = NewtonSolver(toy.model, SolverOptions(), u0=solver.u.copy())
-    resumed.f_prev = toy.loads(t1).vector(toy.model.n_dof)
-    seen = []
-    r = find_tmf(toy, resumed, target=1.0, rel_tol=0.1, tmf0=t1, progress=lambda rec, tmf, g: seen.append((tmf, g)))
-    assert r.converged and abs(r.grf[2] - 1.0) <= 0.1, r.message
-    guess = t1 * 1.0 / g1  # where the unloading trial was heading
-    assert r.tmf > guess * 1.02 and len(r.history) == 1
-    # every state before the last was outside the band, the last inside it
-    assert all(g > 1.1 for _, g in seen[:-1]) and abs(seen[-1][1] - 1.0) <= 0.1, seen
+    assert len(loads) == 1 and r.tmf == pytest.approx(loads[0], rel=1e-12)
 
 
 def test_a_resumed_state_already_on_the_target_is_not_solved_again():

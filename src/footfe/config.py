@@ -130,7 +130,7 @@ class LoadingConfig(_Strict):
     initial_tmf: float | None = Field(None, gt=0, description=(
         "first guess of the total muscle force, N (default: half the thesis TMF); the first trial's increments start as "
         "they would in a step to it, and its GRF monitor stops it where the GRF meets the target, up to 10 x the guess"))
-    max_trials: int = Field(8, ge=1, description="TMF trials before the targeting gives up")
+    max_trials: int = Field(8, ge=1, description="load-controlled TMF trials while the foot is not yet on the pad (GRF under 1 % of the target) before the targeting gives up; on the pad a reaction-controlled step lands the target")
     metatarsal2_angle: float = Field(25.0, ge=0, le=60, description="2nd metatarsal shaft to horizontal, deg")
     mtp_extension: float | None = Field(None, ge=0, le=60, description=(
         "metatarsophalangeal extension at the start, deg: metatarsal 2's declination minus its proximal phalanx's; "

@@ -494,6 +494,10 @@ class NodeToSurface:
         #: update even within the tolerance (any penetration): a caller whose own measure of the
         #: overlap is still over it asks for one more round
         self.force_augment = False
+        #: the Uzawa update made as each increment is accepted, no iterate refused: the next
+        #: increment starts from the new multipliers and absorbs their change with its load's (a
+        #: caller's switch while it loads towards the state whose refused updates settle them)
+        self.lagged_augment = False
         #: whether the last increment begun converged (else the next begin_increment is its retry)
         self._accepted = True
         #: set by a caller whose steps keep the load (footfe.model.targeting._settle): a retry then
@@ -778,6 +782,8 @@ class NodeToSurface:
         self.state = st
         last = self._last
         self.excess_conv = self._excess(last)
+        if self.lagged_augment and self.excess_conv > 0.0:
+            self.lam = self._updated_multipliers(last)
         self.lam_conv = self.lam.copy()
         status = last["status"]
         if self.friction is not None:
@@ -921,12 +927,16 @@ class NodeToSurface:
         worst = self._excess(last)
         if not self._wants_update(worst):
             return None
-        closed = last["status"] > 0
         self._n_aug += 1
-        k = self.k_pen if isinstance(self.law, Hard) else None
-        full = np.where(closed, self.law.multiplier(last["h"], self.t_c, self.lam, k=k), 0.0)
-        self.lam = self.lam + self.relaxation * (full - self.lam)
+        self.lam = self._updated_multipliers(last)
         return f"contact pair {self.pair.name!r}: augmented-Lagrangian update {self._n_aug} (penetration {worst:.2g} x tolerance)"
+
+    def _updated_multipliers(self, last) -> np.ndarray:
+        """Uzawa: each closed point's multiplier moved ``relaxation`` of the way to its pressure at
+        the evaluation ``last``; an open point's to 0."""
+        k = self.k_pen if isinstance(self.law, Hard) else None
+        full = np.where(last["status"] > 0, self.law.multiplier(last["h"], self.t_c, self.lam, k=k), 0.0)
+        return self.lam + self.relaxation * (full - self.lam)
 
     def _excess(self, last) -> float:
         if last is None or not hasattr(self.law, "excess") or not len(last["p"]):
@@ -1070,6 +1080,7 @@ class TwoPass:
     augment = _on_both_passes("augment")
     force_augment = _on_both_passes("force_augment")
     relaxation = _on_both_passes("relaxation")
+    lagged_augment = _on_both_passes("lagged_augment")
     hold_on_retry = _on_both_passes("hold_on_retry")
 
     def max_excess(self) -> float:

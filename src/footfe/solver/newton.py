@@ -18,6 +18,16 @@ not invert elements next to the boundary; after a step's first increment it star
 the last increment's change scaled to the new size (ABAQUS's and CalculiX's linear extrapolation)
 when that guess leaves the smaller residual. A step whose increments keep converging far below
 its first (``stall_increments``) stops with a report rather than crawl.
+
+A step may instead be controlled by a reaction (:class:`ReactionControl`): its loads are a pattern
+times a load factor that is one more unknown, and its increments ramp the sum of chosen reactions
+(the push-off's vertical ground reaction) to a target. Each iteration solves the bordered system
+
+    [ K_ff   -p ] [du]   [ R           ]
+    [ g^T     0 ] [dl] = [ G* - w.r(u) ]      g = K_cf^T w: the reactions' change per du
+
+by two solves with one factorisation, du = a + dl b with K_ff a = R and K_ff b = p (the load
+factor is solved for, not searched for: the constraint meets its target to Newton's own rate).
 """
 
 from __future__ import annotations
@@ -177,11 +187,18 @@ class IncrementRecord:
     correction_scales: list[float] = field(default_factory=list)
     reason: str = ""
     residual_nodes: list[int] = field(default_factory=list)  # node of the largest residual per iteration
+    # node of the largest Newton correction per iteration (before max_correction scales it): where a
+    # capped iteration's motion goes (a bone held by nothing stiff)
+    correction_nodes: list[int] = field(default_factory=list)
     # ||R_free||_2 / ||loads and reactions||_2 per iteration (the force-norm criterion's ratio; nan
     # where the increment has no loads or reactions)
     force_ratios: list[float] = field(default_factory=list)
     # accepted by the force criterion before slow_after (SolverOptions.force_norm_after)
     early: bool = False
+    # a reaction-controlled increment (ReactionControl): |target - w . r| per iteration, N
+    control_residuals: list[float] = field(default_factory=list)
+    #: and the load factor's change from the step's start to this increment's end
+    load_change: float | None = None
 
     def absorb(self, later: "IncrementRecord") -> None:
         """Append a later stage's iterations (a stabilised increment's release) to this record:
@@ -199,6 +216,55 @@ class StopAsIs:
     (the GRF search going back from an increment that overshot its target)."""
 
 
+@dataclass(frozen=True)
+class ReactionControl:
+    """A step whose loads are ``f_start + mu * pattern`` with ``mu`` unknown, found so that the
+    sum of reactions ``weights . r[dofs]`` (prescribed DOFs; weights default 1) reaches
+    ``target`` at the step's end, ramping linearly from its value at the start over the step's
+    increments. The step's own loads are not used. ``tol``: the constraint's tolerance relative
+    to ``|target|`` (an increment converges when it and the force criteria are met).
+
+    The push-off's muscles: ``pattern`` the loads of 1 N of total muscle force, ``dofs`` the pad
+    bottom's vertical DOFs, ``target`` the vertical GRF (ABAQUS has no such control; its users
+    search the load by trials, as this code did until session 35, about 30 iterations a case)."""
+
+    pattern: np.ndarray
+    dofs: np.ndarray
+    target: float
+    weights: np.ndarray | None = None
+    tol: float = 1e-4
+
+    def __post_init__(self):
+        p = np.asarray(self.pattern, float).reshape(-1)
+        if not np.any(p) or not np.all(np.isfinite(p)):
+            raise ValueError("ReactionControl.pattern must be a finite, non-zero load vector (n_dof,)")
+        if not np.isfinite(float(self.target)) or not self.tol > 0:
+            raise ValueError(f"ReactionControl needs a finite target and tol > 0; got {self.target!r}, {self.tol!r}")
+        d = np.asarray(self.dofs, np.int64).reshape(-1)
+        w = np.ones(len(d)) if self.weights is None else np.asarray(self.weights, float).reshape(-1)
+        if len(w) != len(d) or not len(d):
+            raise ValueError(f"ReactionControl: {len(d)} DOFs and {len(w)} weights; they must match and not be empty")
+        object.__setattr__(self, "pattern", p)
+        object.__setattr__(self, "dofs", d)
+        object.__setattr__(self, "weights", w)
+
+
+@dataclass
+class _Control:
+    """A controlled increment's state: the pattern on the free DOFs, the weights on the step's
+    prescribed DOFs (``dofs_c`` order), the increment's target and the load factor reached."""
+
+    pattern: np.ndarray
+    w_c: np.ndarray
+    target: float
+    tol: float
+    mu: float
+
+    def value(self, f_int: np.ndarray, f_ext: np.ndarray, dofs_c: np.ndarray) -> float:
+        """w . r: the controlled sum of reactions (f_int - f_ext at the prescribed DOFs)."""
+        return float(self.w_c @ (f_int[dofs_c] - f_ext[dofs_c]))
+
+
 @dataclass
 class StepSummary:
     name: str
@@ -214,6 +280,9 @@ class StepSummary:
     #: augmented-Lagrangian update retried or given up, a landed state's settling that could not
     #: converge): the solve goes on from that state, so the failure is not the solution's
     superseded: bool = False
+    #: a reaction-controlled step (ReactionControl): the load factor's change over it, its loads
+    #: ending at f_start + load_change * pattern
+    load_change: float = 0.0
 
 
 @dataclass
@@ -397,6 +466,16 @@ class _Partition:
         return out
 
 
+    def K_cf_T_dot(self, Ks, w_c: np.ndarray) -> np.ndarray:
+        """K_cf^T w: how the reactions' combination w . r changes with the free DOFs (the solids'
+        K is symmetric, so its K_fc serves; the contributions' part is taken from its rows)."""
+        K, extra, _ = Ks
+        out = np.bincount(self.fc_rows, weights=K.data[self.idx_fc] * w_c[self.fc_cols], minlength=self.nf).astype(float)
+        if extra is not None and self.nc:
+            out += extra.tocsr()[self.fixed_dofs][:, self.free_dofs].T @ w_c
+        return out
+
+
 def _step_options(options: SolverOptions, step: Step) -> SolverOptions:
     """The solver's options with the step's own *SOLUTION TECHNIQUE, if it has one."""
     if step.technique is None and step.reform_kernel is None:
@@ -525,7 +604,8 @@ class NewtonSolver:
         return rf.reshape(-1, 3)
 
     def run_step(self, step: Step,
-                 monitor: Callable[[float, np.ndarray, np.ndarray], float | StopAsIs | None] | None = None) -> StepSummary:
+                 monitor: Callable[[float, np.ndarray, np.ndarray], float | StopAsIs | None] | None = None,
+                 control: ReactionControl | None = None) -> StepSummary:
         """Solve one step from the current state; on failure the state stays at the last converged increment.
 
         ``monitor(t, reactions, u)`` is called after every converged increment with the step time
@@ -534,7 +614,12 @@ class NewtonSolver:
         load, e.g. the push-off's muscle force that lands the ground reaction on its target). The
         increments that follow are shortened to land on it; a time already reached ends the step
         there, converged, with the loads at that fraction; :class:`StopAsIs` ends it there without
-        iterating an increment the force criterion accepted early on to the last one's criteria."""
+        iterating an increment the force criterion accepted early on to the last one's criteria.
+
+        ``control``: the step's loads are ``control.pattern`` times a load factor solved for so that
+        its reactions' sum ramps to ``control.target`` (:class:`ReactionControl`; the step's own
+        loads are not used, its boundary is); ``StepSummary.load_change`` reports the factor's
+        change, and the solver's loads end at f_start + load_change * pattern."""
         opt, system, n = _step_options(self.options, step), self.system, self.model.n_dof
         if opt.check_constraints and step not in self.model.steps:
             check_constraints(self.model, step, self.coupled)
@@ -550,6 +635,9 @@ class NewtonSolver:
         part = self._part
         f_start = self.f_prev
         f_end = step.loads.vector(n)
+        if control is not None:
+            w_c, mu = self._control_weights(control, dofs_c, step), 0.0
+            G0 = float(w_c @ (f_int[dofs_c] - f_start[dofs_c]))
         inc = step.incrementation
         T = inc.period
         summ = StepSummary(step.name, converged=False, period=T)
@@ -571,10 +659,16 @@ class NewtonSolver:
                 # for the last 3 % of a TMF trial): take it with this one
                 dt = T_stop - t
             frac = (t + dt) / T
-            f_ext = f_start + (f_end - f_start) * frac
+            ctl = None
+            if control is None:
+                f_ext = f_start + (f_end - f_start) * frac
+            else:
+                f_ext = f_start + mu * control.pattern
+                target = G0 + (control.target - G0) * frac
+                ctl = _Control(control.pattern, w_c, target, control.tol * max(abs(control.target), abs(G0)), mu)
             uc_target = vals_start + (vals_end - vals_start) * frac
             rec = IncrementRecord(step.name, summ.increments + 1, t + dt, dt, 0, False)
-            flux = np.union1d(dofs_c, np.flatnonzero(f_ext))
+            flux = np.union1d(dofs_c, np.flatnonzero(f_ext if control is None else f_ext + control.pattern))
             lsc = opt.line_search_on_cutback
             opt_i = (replace(opt, line_search=True) if damped is not None and (lsc is None or damped < lsc) else opt)
             if t + dt >= T_stop * (1 - 1e-12):
@@ -582,12 +676,18 @@ class NewtonSolver:
             # only the first increment from an unloaded state: a resumed or restored loaded state is
             # an equilibrium whose contacts have closed, and held and released there it paid a
             # release stage on every resume
-            if opt.stabilize is not None and not any(r.converged for r in self.history) and not self.f_prev.any():
+            if (opt.stabilize is not None and control is None and not any(r.converged for r in self.history)
+                    and not self.f_prev.any()):
                 u_new, ok, f_new = self._stabilised_increment(part, u, f_ext, dofs_c, uc_target, q_hist, rec, flux, opt)
             else:
-                u_pred = u + (dt / last[1]) * last[0] if opt.extrapolate and last is not None else None
+                # (a controlled increment's load is its unknown: an extrapolated guess of u would
+                # carry the last increment's load change, not this one's)
+                u_pred = (u + (dt / last[1]) * last[0] if opt.extrapolate and last is not None and control is None
+                          else None)
                 u_new, ok, f_new = _increment(system, self.lin, part, u, f_ext, dofs_c, uc_target, q_hist, opt_i, rec,
-                                              flux, u_pred, renew=self._renew_next)
+                                              flux, u_pred, renew=self._renew_next, control=ctl)
+            if ok and ctl is not None:
+                rec.load_change = ctl.mu
             self._renew_next = True
             damped = 0 if not ok else (None if damped is None else damped + 1)
             summ.iterations += rec.iterations
@@ -598,6 +698,9 @@ class NewtonSolver:
                 last = (u_new - u, dt)
                 u, f_int = u_new, f_new
                 t += dt
+                if control is not None:
+                    mu = ctl.mu
+                    f_ext = f_start + mu * control.pattern
                 summ.increments += 1
                 q_hist.append(_force_scale(f_int, flux, self.asm))
                 easy_streak = easy_streak + 1 if rec.iterations <= opt.easy_iterations else 0
@@ -636,15 +739,20 @@ class NewtonSolver:
             # it converged with: renewed, they put 1077 N of residual on a talonavicular node of the
             # standard foot (from 0.05 N), and the iterating on took 10 iterations (session 22)
             rec = IncrementRecord(step.name, summ.increments + 1, t, 0.0, 0, False)
+            ctl = None if control is None else _Control(control.pattern, w_c, control.target, ctl.tol, mu)
             u_new, ok, f_new = _increment(system, self.lin, part, u, f_ext, dofs_c, uc_target, q_hist,
                                           replace(opt, force_norm_after=None), rec, flux, renew=False,
-                                          du_before=last[0] if last is not None else None)
+                                          du_before=last[0] if last is not None else None, control=ctl)
+            if ok and ctl is not None:
+                rec.load_change = ctl.mu
             summ.iterations += rec.iterations
             self.history.append(rec)
             if self.on_increment:
                 self.on_increment(rec)
             if ok:
                 u, f_int = u_new, f_new
+                if control is not None:
+                    mu = ctl.mu
             else:
                 T_stop = np.inf  # not converged: the state kept is an intermediate increment's
                 summ.message = (f"step {step.name!r}: its last increment, accepted early by the force criterion, "
@@ -658,11 +766,31 @@ class NewtonSolver:
                 summ.message += f", stopped by its monitor at time {t:.4g} of {T:g}"
         # the loads reached at the last converged increment (the step's end unless it stopped short), so
         # reactions stay consistent
-        self.f_prev = f_end if t >= T * (1 - 1e-12) else f_start + (f_end - f_start) * (t / T)
+        if control is not None:
+            self.f_prev = f_start + mu * control.pattern
+            summ.load_change = mu
+        else:
+            self.f_prev = f_end if t >= T * (1 - 1e-12) else f_start + (f_end - f_start) * (t / T)
         self.last_step = step
         self.u, self.f_int = u, f_int
         self.summaries.append(summ)
         return summ
+
+    def _control_weights(self, control: ReactionControl, dofs_c: np.ndarray, step: Step) -> np.ndarray:
+        """The control's weights on the step's prescribed DOFs (``dofs_c`` order); a DOF the step
+        does not prescribe has no reaction to control."""
+        if control.pattern.shape != (self.model.n_dof,):
+            raise ValueError(f"ReactionControl.pattern has {control.pattern.shape[0]} entries; the model has "
+                             f"{self.model.n_dof} DOFs")
+        pos = np.searchsorted(dofs_c, control.dofs)
+        ok = pos < len(dofs_c)
+        ok[ok] = dofs_c[pos[ok]] == control.dofs[ok]
+        if not ok.all():
+            raise ModelError(f"ReactionControl: DOF(s) {control.dofs[~ok][:5].tolist()} are not prescribed in step "
+                             f"{step.name!r}; only a reaction (a prescribed DOF's) can be controlled")
+        w_c = np.zeros(len(dofs_c))
+        np.add.at(w_c, pos, control.weights)
+        return w_c
 
     def _stabilised_increment(self, part, u, f_ext, dofs_c, uc_target, q_hist, rec, flux, opt):
         """The first increment with SolverOptions.stabilize: solved held by springs to its start, then
@@ -754,7 +882,7 @@ def _force_scale(f_int: np.ndarray, flux_dofs: np.ndarray | None = None, asm=Non
 
 
 def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt, rec, flux=None, u_pred=None,
-               renew=True, du_before=None):
+               renew=True, du_before=None, control: _Control | None = None):
     """One increment; returns (u, converged, f_int). ``u_pred``: an extrapolated guess of the
     solution, taken as the start instead of ``u_conv`` when its residual is smaller than the force
     the first iteration from ``u_conv`` would correct (the imbalance of the new loads and of the
@@ -765,8 +893,11 @@ def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt,
     continues: the correction criterion's increment (ABAQUS's C_n Du_max) is measured from that
     increment's start, not from its early-accepted end (there Du is the corrections themselves, and
     the criterion asked for a hundredfold fall: 8 iterations from 0.007 N to 8e-6 N on the standard
-    foot, session 24)."""
+    foot, session 24). ``control``: the load factor is an unknown (the bordered system of the
+    module's docstring), ``control.mu`` the value the increment ends on; ``f_ext`` is then the
+    loads at its start."""
     free = part.free_dofs
+    p_free = None if control is None else control.pattern[free]
     system.hook("begin_increment", u_conv, renew)
     try:
         f_int, K = system(u_conv, tangent=True)
@@ -812,9 +943,31 @@ def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt,
             rec.reason = f"iteration {it}: {exc}"
             return u_conv, False, None
         reform = False
+        if control is not None:
+            # the bordered system by two solves on one factorisation (the BFGS inverse where that
+            # is the direction's): du = a + dmu b meets g . du = the constraint's residual
+            try:
+                b = lin.resolve(p_free) if fresh else _bfgs_direction(lin, updates, p_free)
+            except LinearSolverError as exc:
+                rec.reason = str(exc)
+                return u_conv, False, None
+            g = part.K_cf_T_dot(K, control.w_c)
+            gb = float(g @ b)
+            if not (np.isfinite(gb) and abs(gb) > 1e-12 * float(np.linalg.norm(g) * np.linalg.norm(b))):
+                rec.reason = (f"iteration {it}: the controlled reactions do not respond to the load pattern "
+                              f"(g . K^-1 p = {gb:.3g}): the load cannot steer them (a body not yet on its support?)")
+                return u_conv, False, None
+            dmu = (control.target - control.value(f_int, f_ext, dofs_c) - float(g @ delta)) / gb
+            delta = delta + dmu * b
+            # the load factor is taken whole and the line search runs at the new load, as a
+            # load-controlled increment's first iteration does
+            control.mu += dmu
+            f_ext = f_ext + dmu * control.pattern
+            R = f_ext - f_int
         scale = 1.0
+        big_at = int(np.argmax(np.abs(delta))) if len(delta) else -1
         if opt.max_correction is not None and len(delta):
-            big = float(np.abs(delta).max())
+            big = float(np.abs(delta[big_at]))
             if big > opt.max_correction:
                 scale = opt.max_correction / big
                 delta = delta * scale
@@ -852,6 +1005,7 @@ def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt,
         rec.line_steps.append(float(s))
         rec.correction_scales.append(scale)
         rec.residual_nodes.append(int(free[worst]) // 3 if len(free) else -1)
+        rec.correction_nodes.append(int(free[big_at]) // 3 if big_at >= 0 else -1)
         if not np.isfinite(r_max):
             rec.reason = f"iteration {it}: non-finite residual"
             return u_conv, False, None
@@ -882,9 +1036,13 @@ def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt,
         small_c = min(c_max, c_next) <= opt.displacement_tol * max(du_max, 1e-300)
         refused_update = False
         converged = (res_ok and (small_c or settled)) or r_max <= 1e-13 * max(q, 1e-300) or (q == 0 and r_max == 0)
+        if control is not None:
+            off = abs(control.target - control.value(f_int, f_ext, dofs_c))
+            rec.control_residuals.append(off)
+            converged = converged and off <= control.tol
         if (not converged and opt.force_norm_before_update is not None and it > opt.force_norm_before_update
                 and opt.force_norm_tol is not None and f2 > 0 and r2 <= opt.force_norm_tol * f2
-                and system.hook("update_pending")):
+                and (control is None or off <= control.tol) and system.hook("update_pending")):
             # within the force criterion, and an augmented-Lagrangian update will refuse this
             # iterate anyway (SolverOptions.force_norm_before_update): the update is made here
             refusal = system.refusal()
