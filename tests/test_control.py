@@ -109,3 +109,29 @@ def test_a_control_on_a_dof_the_step_does_not_prescribe_is_refused_by_name():
         solver.run_step(Step("x", bc, unit), control=ReactionControl(unit.vector(model.n_dof), np.array([top_free]), 1.0))
     with pytest.raises(ValueError, match="non-zero load"):
         ReactionControl(np.zeros(model.n_dof), 3 * ground + 2, 1.0)
+
+
+def test_the_constraint_gradient_is_the_weighted_rows_of_the_whole_tangent():
+    """_Partition.K_cf_T_dot: w . (K_cf du) for the solids' tangent plus a contribution's COO
+    entries (duplicates, some in the weighted rows, some not), against the dense product."""
+    import scipy.sparse as sp
+
+    from footfe.solver.newton import _Partition
+
+    model, bc, unit, ground = _toy()
+    solver = NewtonSolver(model, SolverOptions())
+    u = 0.01 * np.random.default_rng(1).standard_normal(model.n_dof)
+    _, K, _ = solver.asm.assemble(u, tangent=True)
+    dofs = np.unique(bc.global_dofs)
+    part = _Partition(solver.asm, dofs)
+    rng = np.random.default_rng(2)
+    rows = np.concatenate([rng.choice(dofs, 40), rng.integers(0, model.n_dof, 40)])
+    cols = rng.integers(0, model.n_dof, 80)
+    extra = sp.coo_matrix((rng.standard_normal(80), (rows, cols)), shape=K.shape)
+    w = np.zeros(len(dofs))
+    w[np.searchsorted(dofs, 3 * ground + 2)] = 1.0
+    dense = (K + extra).toarray()
+    expected = dense[np.ix_(dofs, part.free_dofs)].T @ w
+    got = part.K_cf_T_dot((K, extra, False), w)
+    assert np.allclose(got, expected, rtol=1e-12, atol=1e-12 * np.abs(expected).max())
+    assert np.allclose(part.K_cf_T_dot((K, None, True), w), dense[np.ix_(dofs, part.free_dofs)].T @ w - extra.toarray()[np.ix_(dofs, part.free_dofs)].T @ w)

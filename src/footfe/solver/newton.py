@@ -472,7 +472,16 @@ class _Partition:
         K, extra, _ = Ks
         out = np.bincount(self.fc_rows, weights=K.data[self.idx_fc] * w_c[self.fc_cols], minlength=self.nf).astype(float)
         if extra is not None and self.nc:
-            out += extra.tocsr()[self.fixed_dofs][:, self.free_dofs].T @ w_c
+            # the contributions' COO entries in the weighted rows only (the foot's pad and joints
+            # have none there; a CSR conversion of their 3.3M entries cost more than the rest)
+            E = extra.tocoo()
+            w = np.zeros(len(self.fixed))
+            w[self.fixed_dofs] = w_c
+            wr = w[E.row]
+            col = self.newpos[E.col]
+            hit = (wr != 0) & (col >= 0)
+            if hit.any():
+                out += np.bincount(col[hit], weights=E.data[hit] * wr[hit], minlength=self.nf)
         return out
 
 
