@@ -251,8 +251,9 @@ class ReactionControl:
 
 @dataclass
 class _Control:
-    """A controlled increment's state: the pattern on the free DOFs, the weights on the step's
-    prescribed DOFs (``dofs_c`` order), the increment's target and the load factor reached."""
+    """A controlled increment's state: the load pattern (n_dof,), the weights on the step's
+    prescribed DOFs (``dofs_c`` order), the increment's target and tolerance (N), and the load
+    factor reached (from the step's start)."""
 
     pattern: np.ndarray
     w_c: np.ndarray
@@ -464,7 +465,6 @@ class _Partition:
         if extra is not None and self.nc and np.any(du_c):
             out += extra.tocsr()[self.free_dofs][:, self.fixed_dofs] @ du_c
         return out
-
 
     def K_cf_T_dot(self, Ks, w_c: np.ndarray) -> np.ndarray:
         """K_cf^T w: how the reactions' combination w . r changes with the free DOFs (the solids'
