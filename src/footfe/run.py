@@ -12,7 +12,7 @@ Folder layout (DIR):
   <case>/joint_motion.csv       rigid motion per bone, absolute and relative to its proximal neighbour
   <case>/soft_tissue_strain.csv principal log strains / max shear of the tissue under each MTH
   <case>/results.pvd     ParaView collection of the final state (time = TMF, N)
-  <case>/history.pvd, history/trial_KK.vtu  one frame per converged TMF trial (time = trial number)
+  <case>/history.pvd, history/trial_KK.vtu  one frame per converged stage of the TMF search (trial, landing, settling; time = its number)
   <case>/measured_*      comparison with a measured pressure recording (results.measured_pressure)
   results.pvd            every case's final state as one ParaView collection (one part per case)
   summary.json           all cases, wall time, provenance (versions, hashes of config / inputs /
@@ -495,7 +495,8 @@ def soft_tissue_regions(fm) -> np.ndarray:
 
 
 def write_history(fm, cdir: Path, trials: list[dict], mode: str) -> dict:
-    """history/trial_KK.vtu per converged TMF trial and history.pvd (time = trial number, the load
+    """history/trial_KK.vtu per converged stage of the TMF search (a load trial, the controlled
+    landing, the settling's updates) and history.pvd (time = the stage's number, the load
     history's step time; field data TMF_N and GRF_Z_N). ``mode``: none, point (U, RF, contact point
     data) or full (also the element fields). Returns the file names for the summary."""
     from footfe.results.fields import write_pvd, write_vtu

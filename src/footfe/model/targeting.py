@@ -234,8 +234,8 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
         return TargetingResult(hist[-1][0], grf, False, hist[1:],
                                f"GRF target not reached within {max_trials} trials: the foot is not on the pad yet "
                                f"(the state kept: TMF {hist[-1][0]:.5g} N, vertical GRF {grf[2]:.5g} N)")
-    reached = hist[-1][0]
-    if not within(hist[-1][1]):
+    reached, landed = hist[-1][0], not within(hist[-1][1])
+    if landed:
         reached, ok, msg = _controlled(fm, solver, reached, control, muscle_scale, "tmf landing", progress, checkpoint)
         if not ok:
             return _failed(fm, solver, unit, hist, msg)
@@ -275,7 +275,8 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
         if left > 1.0:
             warning = "; ".join(w for w in (warning, f"the worst bone penetration is {left:.2f} x the tolerance "
                                                      "at the end (its updates stopped before)") if w)
-    return TargetingResult(reached, grf, True, hist[1:], f"GRF within {rel_tol:.1%} after {max(k, 1)} trial(s)"
+    how = ", ".join(w for w in (f"{k} load trial(s)" if k else "", "the controlled landing" if landed else "") if w)
+    return TargetingResult(reached, grf, True, hist[1:], f"GRF within {rel_tol:.1%}" + (f" after {how}" if how else "")
                            + (f"; {warning}" if warning else ""))
 
 
