@@ -72,9 +72,9 @@ def test_the_monitored_trial_lands_the_grf_on_its_target_within_1_percent():
     assert np.isclose(recs[0].dt * 10 * 0.5, 0.05 * 0.5, rtol=1e-9)
 
 
-def test_secant_trials_reach_the_target_grf_within_1_percent_without_the_monitor():
-    """The trials' own secant (through the last two converged increments) when the monitor lands
-    nothing: the target lies beyond the first trial's reach."""
+def test_a_target_beyond_the_first_trials_reach_is_landed_by_the_controlled_step():
+    """The target lies beyond the first trial's reach (2 x its guess): the trial ends short of it,
+    on the pad, and the controlled step lands it from there."""
     toy = _Toy()
     solver = NewtonSolver(toy.model, SolverOptions())
     r = find_tmf(toy, solver, target=1.0, rel_tol=0.01, tmf0=0.05, reach=2.0)
@@ -318,7 +318,7 @@ class _Augmented:
 
 
 def test_the_landed_state_is_settled_by_augmentation_then_checked_again():
-    """With ``augment``, the search lands with the plain law, then a step at the same TMF runs
+    """With ``augment``, the search lands with the plain law, then a step controlled by the GRF runs
     one update an increment until no contribution exceeds its tolerance (20 -> 6.7 -> 2.2 ->
     0.74: three increments), and ends there with the GRF checked again."""
     toy = _Toy(initial_increment=0.05)
