@@ -79,8 +79,8 @@ def test_a_target_beyond_the_first_trials_reach_is_landed_by_the_controlled_step
     solver = NewtonSolver(toy.model, SolverOptions())
     r = find_tmf(toy, solver, target=1.0, rel_tol=0.01, tmf0=0.05, reach=2.0)
     assert r.converged, r.message
-    assert abs(r.grf[2] - 1.0) <= 0.01
-    assert 2 <= len(r.history) <= 4
+    assert abs(r.grf[2] - 1.0) <= 1e-4
+    assert len(r.history) == 2 and r.history[0][1] < 0.99  # the trial short of the band, then landed
     assert np.isclose(r.history[0][0], 0.1)  # trial 1 ran to its reach, 2 x 0.05 N
 
 
