@@ -757,7 +757,8 @@ def test_the_force_criterion_may_take_an_iterate_an_update_will_refuse():
 
 def test_lagged_multipliers_are_updated_as_an_increment_is_accepted_and_the_next_absorbs_them():
     """NodeToSurface.lagged_augment: no iterate is refused (each increment converges on the plain
-    iterations), and the multipliers become the stop's pressure as the increment is accepted. On
+    iterations), and the multipliers become the stop's pressure as the increment is accepted,
+    taken up as the next begins (the accepted state keeps those it is in equilibrium with). On
     the linear bone stop one Uzawa update is exact: pressed by 30 N in two increments with the
     lag on, the penetration left by the plain penalty (0.287 mm at 30 N) is gone after one more
     increment at the same load, within the solver's tolerance, and the pair carries the load once."""
@@ -782,7 +783,23 @@ def test_lagged_multipliers_are_updated_as_an_increment_is_accepted_and_the_next
     # the multiplier is the stop's share of the pressure: the layer, squeezed through, carries
     # E_c (t + h) / t of it
     h = -c.state.copen[closed]
-    assert np.allclose(c.lam_conv[closed], c.state.cpress[closed] - 1.01 * (0.5 + h) / 0.5, rtol=1e-6)
+    pending = c.history_state()["lam_pending"]
+    assert np.allclose(pending[closed], c.state.cpress[closed] - 1.01 * (0.5 + h) / 0.5, rtol=1e-6)
+    # the state the step ended on is still an equilibrium: its multipliers are the ones it
+    # converged with, the update waits for an increment to absorb it (made at once, it left
+    # 0.34 N of residual at a node here, against 5e-11 N)
+    from footfe.solver.newton import _unique_bc
+
+    free = np.setdiff1d(np.arange(m.n_dof), _unique_bc(m.steps[0])[0])
+
+    def residual():
+        return float(np.abs((solver.f_prev - solver.system(solver.u, tangent=False)[0])[free]).max())
+
+    r_kept = residual()
+    c.lam = pending
+    r_updated = residual()
+    c.lam = c.lam_conv.copy()
+    assert r_kept <= 1e-6 and r_updated > 0.1, (r_kept, r_updated)
     again = replace(m.steps[0], name="again", incrementation=Incrementation(1.0, 1.0, 1.0, 1.0))
     assert solver.run_step(again).converged
     # one Uzawa step on this law leaves (E_c / t) / (k + E_c / t) = 2 % of the penetration (the

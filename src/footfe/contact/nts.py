@@ -498,6 +498,9 @@ class NodeToSurface:
         #: increment starts from the new multipliers and absorbs their change with its load's (a
         #: caller's switch while it loads towards the state whose refused updates settle them)
         self.lagged_augment = False
+        #: that update, taken up by the next increment as it begins: the accepted state keeps the
+        #: multipliers it is in equilibrium with, so one that no increment follows stays consistent
+        self._lam_pending = None
         #: whether the last increment begun converged (else the next begin_increment is its retry)
         self._accepted = True
         #: set by a caller whose steps keep the load (footfe.model.targeting._settle): a retry then
@@ -760,6 +763,8 @@ class NodeToSurface:
                 if self.plane is None:
                     self.off = overhangs(*self.small, self._boundary) | self.behind
             self._accepted = False
+        if self._lam_pending is not None:  # the lagged update of the increment accepted last
+            self.lam_conv, self._lam_pending = self._lam_pending, None
         self.lam = self.lam_conv.copy()
         self._n_aug = 0
         self._status_check = self.status_conv.copy()
@@ -782,9 +787,8 @@ class NodeToSurface:
         self.state = st
         last = self._last
         self.excess_conv = self._excess(last)
-        if self.lagged_augment and self.excess_conv > 0.0:
-            self.lam = self._updated_multipliers(last)
         self.lam_conv = self.lam.copy()
+        self._lam_pending = self._updated_multipliers(last) if self.lagged_augment and self.excess_conv > 0.0 else None
         status = last["status"]
         if self.friction is not None:
             x, pr, xs = last["x"], last["proj"], last["xs"]
@@ -817,6 +821,8 @@ class NodeToSurface:
             h["small_tri"], h["small_bary"] = self.small
         if self._prefer is not None:
             h["prefer"] = self._prefer
+        if self._lam_pending is not None:
+            h["lam_pending"] = self._lam_pending
         return {k: np.asarray(v).copy() for k, v in h.items()}
 
     def restore_history(self, h: dict[str, np.ndarray], u: np.ndarray) -> None:
@@ -832,6 +838,7 @@ class NodeToSurface:
         self.status_conv = np.asarray(h["status"], np.int8).copy()
         self.lam_conv = np.asarray(h["lam"], float).copy()
         self.lam = self.lam_conv.copy()
+        self._lam_pending = np.asarray(h["lam_pending"], float).copy() if "lam_pending" in h else None
         self.excess_conv = float(h["excess"])
         self.anchor_tri = np.asarray(h["anchor_tri"], np.int64).copy()
         self.anchor_bary = np.asarray(h["anchor_bary"], float).copy()

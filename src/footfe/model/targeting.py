@@ -236,7 +236,16 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
                                f"(the state kept: TMF {hist[-1][0]:.5g} N, vertical GRF {grf[2]:.5g} N)")
     reached, landed = hist[-1][0], not within(hist[-1][1])
     if landed:
-        reached, ok, msg = _controlled(fm, solver, reached, control, muscle_scale, "tmf landing", progress, checkpoint)
+        # the landing's accepted state updates the joints' multipliers as the trial's did (no
+        # iterate refused): the settling's first step then starts from them and the renewed
+        # facets together, instead of re-converging on the renewal and again on the update
+        for c in augment or ():
+            c.lagged_augment = True
+        try:
+            reached, ok, msg = _controlled(fm, solver, reached, control, muscle_scale, "tmf landing", progress, checkpoint)
+        finally:
+            for c in augment or ():
+                c.lagged_augment = False
         if not ok:
             return _failed(fm, solver, unit, hist, msg)
         grf = fm.grf(solver.reactions())
@@ -387,6 +396,12 @@ def _update_multipliers(fm, solver, tmf, muscle_scale, augment, n, log, progress
             log(f"augmentation {done + 1}: the worst joint penetration is {contact:.2f} x its tolerance"
                 + (f", the bones' overlap {overlap:.2f} x (the overlap alone asks for it)" if contact <= 1.0 else ""))
         before = (solver.saved_state(), tmf) if contact <= 1.0 else None
+        if done:
+            # an update at the state the last one converged to: that step renewed the facets, so
+            # this one keeps them and starts in its equilibrium. Renewed again, points at facet
+            # edges flipped (the standard push-off's second update began 228 N out of balance and
+            # took 5 iterations before its update could act, session 35)
+            solver.keep_facets()
         # one increment, no cutback: a cut-back increment would repeat the same update
         reached, converged, message = _controlled(fm, solver, tmf, control, muscle_scale, f"augmentation {done + 1}",
                                                   None, None, one_increment=True)

@@ -551,6 +551,11 @@ class NewtonSolver:
     def converged(self) -> bool:
         return all(s.converged or s.superseded for s in self.summaries)
 
+    def keep_facets(self) -> None:
+        """The next increment keeps the contacts' facets of the converged state (as after
+        ``restore_state(..., keep_facets=True)``), so it starts in that state's equilibrium."""
+        self._renew_next = False
+
     def contribution_history(self) -> dict[str, np.ndarray]:
         """The history the contributions carry from one converged increment to the next (contact
         anchors, status, multipliers, facets), keyed ``"<i>:<pair>:<field>"``: with ``u`` and the load
