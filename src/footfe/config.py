@@ -204,8 +204,9 @@ class SolverConfig(_Strict):
         "leaves ~0.1 N that ABAQUS's 0.02 q (~0.01 N here) never accepts; null: ABAQUS's criteria only"))
     force_norm_after: int | None = Field(4, ge=1, description=(
         "the iteration after which force_norm_tol may accept an increment that is not the last of its TMF "
-        "trial (the last, whose state is reported, and the augmentation updates keep 9), and an iterate that "
-        "an augmentation update will refuse (its starting point, never reported); null: 9. Coarse "
+        "trial (the last, whose state is reported, and the augmentation updates keep 9; an iterate that "
+        "an augmentation update will refuse, its starting point and never reported, it takes from the first "
+        "iteration on); null: 9, for both. Coarse "
         "baseline on one mesh (session 21): 76 iterations instead of 91 (solve and results 106 s instead of "
         "132 s), the same TMF within 0.2 N and the same peak pressures to 0.1 kPa; 2 instead of 4: 75"))
     stall_step: float | None = Field(0.1, gt=0, lt=1, description=(
@@ -245,7 +246,8 @@ class SolverConfig(_Strict):
     initial_increment: float | None = Field(None, gt=0, le=1, description=(
         "first increment of each TMF trial, fraction of the step to its guess; null: 0.2 at coarse (238 N of TMF: "
         "on two meshes, both cases, 454 Newton iterations in all instead of 534 with 0.05; 0.4 failed its "
-        "stabilised first increment), 0.05 at standard (there 0.2 failed it after 33 iterations, about 8 min)"))
+        "stabilised first increment), 0.1 at standard (there 0.2 failed it after 33 iterations, about 8 min, in "
+        "session 20; 0.05 reached 238 N in 3 increments, 31 iterations, 0.1 in 2, 20)"))
     max_increment: float | None = Field(None, gt=0, description=(
         "largest increment of a TMF trial, N of TMF; null: footfe.run.MAX_INCREMENT's for the resolution "
         "(coarse 550 N: there the +804 N increments from 2.5 kN failed in 2 of 3 fresh runs, 16 or 12 "

@@ -45,9 +45,11 @@ class RunError(FootFEError, RuntimeError):
 
 
 #: first increment of a TMF trial (fraction of the step to its guess) when the config leaves it null:
-#: the standard model's stabilised first increment fails at 0.2 (33 iterations, ~8 min), the
-#: coarse one converges at 0.2 in 24-29 (and saves 15 % of a case's iterations against 0.05)
-INITIAL_INCREMENT = {"coarse": 0.2, "standard": 0.05}
+#: the standard model's stabilised first increment failed at 0.2 (session 20: 33 iterations, ~8 min);
+#: at 0.1 (119 N) it reaches 238 N in 2 increments, 20 iterations, where 0.05 took 3, 31 (session
+#: 36, two runs at 0.05 alike); the coarse one converges at 0.2 in 24-29 (and saves 15 % of a
+#: case's iterations against 0.05)
+INITIAL_INCREMENT = {"coarse": 0.2, "standard": 0.1}
 #: largest increment of a TMF trial (N of TMF) when the config leaves it null; see SolverConfig.max_increment
 MAX_INCREMENT = {"coarse": 550.0, "standard": 550.0}
 
@@ -327,7 +329,7 @@ def solver_options(cfg: Config):
 
     c = cfg.solver
     return SolverOptions(residual_tol=c.residual_tol, displacement_tol=c.displacement_tol,
-                         force_norm_tol=c.force_norm_tol, force_norm_after=c.force_norm_after, force_norm_before_update=c.force_norm_after, max_iterations=c.max_iterations,
+                         force_norm_tol=c.force_norm_tol, force_norm_after=c.force_norm_after, force_norm_before_update=0 if c.force_norm_after is not None else None, max_iterations=c.max_iterations,
                          status_refusals=c.status_refusals, stall_step=c.stall_step,
                          divergence_checks=c.divergence_checks, easy_iterations=c.easy_iterations, growth=c.growth, growth_after=c.growth_after,
                          max_correction=c.max_correction,

@@ -86,7 +86,9 @@ class SolverOptions:
     # the update's starting point, never a reported state. The settling's update steps otherwise
     # met ABAQUS's criteria only past slow_after, the load unchanged making C_n Du tiny: at
     # standard, iterations 4-10 of an update step at 4.6-6.8e-3 N (||R|| / ||F|| 1.7e-5 -> 5.9e-6)
-    # before the update at iteration 10 (session 34). None: as any other iterate
+    # before the update at iteration 10 (session 34). 0: from the first iteration (footfe run's: an
+    # update step that keeps its facets starts in equilibrium, and took 5 iterations at 1e-2 to
+    # 1.3e-3 N before the update at iteration 6, session 36). None: as any other iterate
     force_norm_before_update: int | None = None
     displacement_tol: float = 1e-2  # ABAQUS C_n^alpha
     max_iterations: int = 16
