@@ -257,6 +257,10 @@ def test_pushoff_loads_the_forefoot_with_physiological_pressures(pushoff_dir):
         toes[name] = f["hallux"] + f["lesser_toes"]
         assert heads + toes[name] >= 0.8 * total, f
         assert 100.0 < r["MTH2"]["peak_pressure_kPa"] < 460.0
+        # and every head's on a 5 mm platform (in vivo values are sensor means; the coarse and
+        # standard foot read 149-211 and 150-213 kPa there, session 36)
+        for k in range(1, 6):
+            assert 50.0 < r[f"MTH{k}"]["peak_pressure_sensor_kPa"] < 460.0, (k, r[f"MTH{k}"])
         peak2[name] = r["MTH2"]["peak_pressure_kPa"]
         peak[name] = np.mean([r[f"MTH{k}"]["peak_pressure_kPa"] for k in range(1, 6)])
     assert toes["toe_flexors_off"] < toes["baseline"], toes

@@ -210,7 +210,7 @@ def case_summary(fm, solver, result, case, cfg: Config, wall: float) -> dict:
     from footfe.results.contact import contact_states, contact_totals
     from footfe.results.fields import element_fields
     from footfe.results.motion import joint_motion
-    from footfe.results.plantar import region_masks, regional_metrics
+    from footfe.results.plantar import region_masks, regional_metrics, regional_sensor_peaks
     from footfe.results.tissue import mth_soft_tissue_strains
 
     model = fm.model
@@ -225,6 +225,9 @@ def case_summary(fm, solver, result, case, cfg: Config, wall: float) -> dict:
         # whole-foot plantar totals, in the ground frame (x anterior from the heel, y lateral)
         fz = pad_state.cpress * pad_state.area
         xy = fm.landmarks.frame.local(model.nodes[pad_state.nodes] + u[pad_state.nodes])[:, :2]
+        # the peak a 5 mm pressure platform would read, beside the nodal one (regional_sensor_peaks)
+        for r, v in regional_sensor_peaks(xy, fz, masks, area=pad_state.area).items():
+            regions[r]["peak_pressure_sensor_kPa"] = v * 1e3
         touching = pad_state.cpress > 0
         totals = {"contact_area_mm2": float(pad_state.area[touching].sum()),
                   "normal_force_N": float(fz.sum()),
@@ -574,7 +577,7 @@ def write_plantar_outputs(fm, solver, cdir: Path, cfg: Config, prefix: str = "")
         for i in range(len(st.nodes)):
             fh.write(f"{int(fm.model.node_labels[st.nodes[i]])},{xy[i, 0]:.3f},{xy[i, 1]:.3f},{st.cpress[i] * 1e3:.4f},"
                      f"{ap[i] * 1e3:.4f},{ml[i] * 1e3:.4f},{st.area[i]:.4f},{region[i]}\n")
-    grid, xe, ye = sensor_grid(xy, st.cpress * st.area, pitch=5.0)
+    grid, xe, ye = sensor_grid(xy, st.cpress * st.area, pitch=5.0, area=st.area)
     write_sensor_grid_csv(cdir / f"{prefix}sensor_grid.csv", grid, xe, ye)
     plot_plantar_map(cdir / f"{prefix}pressure.png", xy, st.cpress * 1e3, masks, "plantar pressure")
     plot_plantar_map(cdir / f"{prefix}shear_ap.png", xy, np.abs(ap) * 1e3, masks, "|AP shear|")
@@ -590,9 +593,10 @@ def format_case_table(s: dict) -> str:
              f"  GRF vertical {g['vertical']:.1f} N (target {s['target_grf_N']:.1f}), AP shear {g['anterior']:.1f} N, "
              f"ML shear {g['lateral']:.1f} N;  TMF {s['tmf_N']:.1f} N",
              "  muscles: " + ", ".join(f"{k} {v:.0f} N" for k, v in s["muscle_forces_N"].items()),
-             f"  {'region':12s} {'peak p kPa':>10s} {'peak shear kPa':>14s} {'force N':>8s} {'area mm2':>9s}"]
+             f"  {'region':12s} {'peak p kPa':>10s} {'5 mm sensor':>11s} {'peak shear kPa':>14s} {'force N':>8s} {'area mm2':>9s}"]
     for r, m in s["plantar_regions"].items():
-        lines.append(f"  {r:12s} {m['peak_pressure_kPa']:10.1f} {m['peak_shear_kPa']:14.1f} {m['force_N']:8.1f} {m['contact_area_mm2']:9.1f}")
+        lines.append(f"  {r:12s} {m['peak_pressure_kPa']:10.1f} {m.get('peak_pressure_sensor_kPa', float('nan')):11.1f} "
+                     f"{m['peak_shear_kPa']:14.1f} {m['force_N']:8.1f} {m['contact_area_mm2']:9.1f}")
     pt = s.get("plantar_totals") or {}
     if pt.get("centre_of_pressure_mm"):
         cop = pt["centre_of_pressure_mm"]

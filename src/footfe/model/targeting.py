@@ -236,9 +236,10 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
                                f"(the state kept: TMF {hist[-1][0]:.5g} N, vertical GRF {grf[2]:.5g} N)")
     reached, landed = hist[-1][0], not within(hist[-1][1])
     if landed:
-        # the landing's accepted state updates the joints' multipliers as the trial's did (no
-        # iterate refused): the settling's first step then starts from them and the renewed
-        # facets together, instead of re-converging on the renewal and again on the update
+        # the landing's accepted state updates the joints' multipliers lagged, as the trial's did
+        # (no iterate refused; taken up by the next increment): the settling's first step starts
+        # from them and its renewed facets together. Measured at standard (session 36) that step
+        # still made a refused update of its own, in 10 iterations as before, two updates for one
         for c in augment or ():
             c.lagged_augment = True
         try:

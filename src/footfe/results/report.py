@@ -187,12 +187,17 @@ def build_report(out_dir: str | Path) -> Path:
             "<h3>Muscle forces</h3>", _table([[k, v] for k, v in cs["muscle_forces_N"].items()], ["muscle", "force (N)"]),
             "<h3 id='plantar'>Plantar pressure and shear</h3>",
             _img(cdir / f"{pre}pressure.png") + _img(cdir / f"{pre}shear_ap.png") + _img(cdir / f"{pre}shear_ml.png"),
-            _table([[r, m["peak_pressure_kPa"], m["mean_pressure_kPa"], m["peak_shear_kPa"], m["force_N"], m["contact_area_mm2"]]
+            _table([[r, m["peak_pressure_kPa"], m.get("peak_pressure_sensor_kPa", float("nan")), m["mean_pressure_kPa"],
+                     m["peak_shear_kPa"], m["force_N"], m["contact_area_mm2"]]
                     for r, m in cs.get("plantar_regions", {}).items()],
-                   ["region", "peak pressure (kPa)", "mean pressure (kPa)", "peak shear (kPa)", "force (N)", "contact area (mm2)"]),
+                   ["region", "peak pressure (kPa)", "peak on 5 mm sensors (kPa)", "mean pressure (kPa)", "peak shear (kPa)",
+                    "force (N)", "contact area (mm2)"]),
             "<h3>Comparison with published in-vivo ranges</h3>",
-            _table([[r, cs.get("plantar_regions", {}).get(r, {}).get("peak_pressure_kPa", float("nan")), f"{m:.0f} +- {sd:.0f}", src]
-                    for r, (m, sd, src) in IN_VIVO.items()], ["region", "footfe peak (kPa)", "in vivo (kPa)", "source"]),
+            # in vivo peaks are pressure-platform sensor means: the 5 mm sensor peak is the like-for-like one
+            _table([[r, cs.get("plantar_regions", {}).get(r, {}).get("peak_pressure_kPa", float("nan")),
+                     cs.get("plantar_regions", {}).get(r, {}).get("peak_pressure_sensor_kPa", float("nan")), f"{m:.0f} +- {sd:.0f}", src]
+                    for r, (m, sd, src) in IN_VIVO.items()],
+                   ["region", "footfe nodal peak (kPa)", "footfe peak on 5 mm sensors (kPa)", "in vivo (kPa)", "source"]),
             "<h3>Bone stresses</h3>",
             _table([[f"{k} *" if k.startswith("metatarsal") else k, v["peak_MPa"], v["p99_MPa"]]
                     for k, v in sorted((cs.get("von_mises_bones") or cs["von_mises_metatarsals"]).items(),
