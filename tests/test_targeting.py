@@ -532,3 +532,25 @@ def test_an_overlap_update_that_pushes_a_joint_past_its_tolerance_is_undone_and_
     assert aug.excess == 0.9 and aug.updates == 0 and aug.augment is False and aug.force_augment is False
     assert "took a joint's penetration to 1.40 x its tolerance" in r.message and "overlap is 1.50 x" in r.message, r.message
     assert sum(m.startswith("augmentation 1: ") for m in msgs) >= 1 and not any(m.startswith("augmentation 2") for m in msgs), msgs
+
+
+@pytest.mark.parametrize("excess", [20.0, 0.5])
+def test_a_landing_that_an_update_follows_is_taken_by_the_force_criterion_else_iterated_on(excess):
+    """With augmented contacts, the landing's last increment may be accepted by the force criterion
+    as an intermediate one: kept as it is where an update follows (its step starts from it), and
+    iterated on at the same load to a step's last criteria where none does (every contact within
+    its tolerance), so the reported state meets them either way."""
+    toy = _Toy()
+    aug = _Augmented(3 * len(toy.model.nodes), excess=excess)
+    recs = []
+    opts = SolverOptions(force_norm_tol=0.05, force_norm_after=1, residual_tol=1e-9, displacement_tol=1e-9)
+    solver = NewtonSolver(toy.model, opts, contributions=[aug], on_increment=recs.append)
+    r = find_tmf(toy, solver, target=1.0, rel_tol=0.01, tmf0=0.05, reach=2.0, augment=[aug])
+    assert r.converged, r.message
+    landing = [x for x in recs if x.step == "tmf landing" and x.converged]
+    assert landing[0].early and landing[0].dt > 0
+    iterated = [x for x in landing if x.dt == 0.0]
+    assert len(iterated) == (0 if excess > 1.0 else 1)
+    assert (aug.updates > 0) == (excess > 1.0)
+    # the state reported: within a step's last criteria, by an update's step or the iterating on
+    assert not recs[-1].early

@@ -243,7 +243,8 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
         for c in augment or ():
             c.lagged_augment = True
         try:
-            reached, ok, msg = _controlled(fm, solver, reached, control, muscle_scale, "tmf landing", progress, checkpoint)
+            reached, ok, msg = _controlled(fm, solver, reached, control, muscle_scale, "tmf landing", progress, checkpoint,
+                                           settling=augment)
         finally:
             for c in augment or ():
                 c.lagged_augment = False
@@ -301,11 +302,16 @@ def _failed(fm, solver, unit, hist, why: str) -> TargetingResult:
                            f"{grf[2]:.1f} N)")
 
 
-def _controlled(fm, solver, tmf, control, muscle_scale, name, progress, checkpoint, one_increment=False):
+def _controlled(fm, solver, tmf, control, muscle_scale, name, progress, checkpoint, one_increment=False,
+                settling=None):
     """A reaction-controlled step from the solver's state (at ``tmf``) to ``control.target``:
     returns (TMF reached, converged, message). Its increments ramp the GRF target (the whole way at
     once, halved on a cutback); ``one_increment``: no cutback (an augmentation update, which a
-    cut-back increment would repeat)."""
+    cut-back increment would repeat). ``settling``: the augmented contacts whose updates follow
+    this step where any of them ends it over its tolerance: its last increment may then be taken
+    by the force criterion, as an intermediate one (the update's step starts from it, renews the
+    facets and converges to the last one's criteria; the standard landing spent iterations 6-10 at
+    0.02-1.3 N on a plantar node cycling on its contact kink, session 36), else it is iterated on."""
     step = fm.step(name, tmf, muscle_scale)
     inc = step.incrementation
     step = replace(step, incrementation=replace(inc, initial=1.0, maximum=1.0,
@@ -317,8 +323,11 @@ def _controlled(fm, solver, tmf, control, muscle_scale, name, progress, checkpoi
             progress(solver.history[-1], at, float(fm.grf(rf)[2]))
         if checkpoint:
             checkpoint(u, at)
+        if settling and t >= step.incrementation.period * (1 - 1e-12) and max(c.max_excess() for c in settling) > 1.0:
+            return StopAsIs()
+        return None
 
-    summ = solver.run_step(step, monitor=monitor, control=control)
+    summ = solver.run_step(step, monitor=monitor, control=control, last_early=bool(settling))
     reached = tmf + summ.load_change
     if summ.converged and checkpoint and solver.history[-1].dt == 0.0:
         checkpoint(solver.u, reached)  # the last increment iterated on after the monitor's call

@@ -621,7 +621,7 @@ class NewtonSolver:
 
     def run_step(self, step: Step,
                  monitor: Callable[[float, np.ndarray, np.ndarray], float | StopAsIs | None] | None = None,
-                 control: ReactionControl | None = None) -> StepSummary:
+                 control: ReactionControl | None = None, last_early: bool = False) -> StepSummary:
         """Solve one step from the current state; on failure the state stays at the last converged increment.
 
         ``monitor(t, reactions, u)`` is called after every converged increment with the step time
@@ -635,7 +635,12 @@ class NewtonSolver:
         ``control``: the step's loads are ``control.pattern`` times a load factor solved for so that
         its reactions' sum ramps to ``control.target`` (:class:`ReactionControl`; the step's own
         loads are not used, its boundary is); ``StepSummary.load_change`` reports the factor's
-        change, and the solver's loads end at f_start + load_change * pattern."""
+        change, and the solver's loads end at f_start + load_change * pattern.
+
+        ``last_early``: the step's last increment may be taken by the force criterion as an
+        intermediate one is (SolverOptions.force_norm_after); the monitor then decides: StopAsIs
+        keeps it (a caller whose next step starts from it anyway), anything else has it iterated
+        on at the same load to the last one's criteria."""
         opt, system, n = _step_options(self.options, step), self.system, self.model.n_dof
         if opt.check_constraints and step not in self.model.steps:
             check_constraints(self.model, step, self.coupled)
@@ -687,7 +692,7 @@ class NewtonSolver:
             flux = np.union1d(dofs_c, np.flatnonzero(f_ext if control is None else f_ext + control.pattern))
             lsc = opt.line_search_on_cutback
             opt_i = (replace(opt, line_search=True) if damped is not None and (lsc is None or damped < lsc) else opt)
-            if t + dt >= T_stop * (1 - 1e-12):
+            if t + dt >= T_stop * (1 - 1e-12) and not last_early:
                 opt_i = replace(opt_i, force_norm_after=None)  # the step's last: the state it reports
             # only the first increment from an unloaded state: a resumed or restored loaded state is
             # an equilibrium whose contacts have closed, and held and released there it paid a
