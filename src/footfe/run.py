@@ -401,8 +401,9 @@ def run(cfg: Config, out: Path | None = None, resume: bool = False, overwrite: b
         t0 = time.perf_counter()
 
         def progress(rec, tmf=None, grf_z=None, name=case.name):
-            # a converged increment is reported by the targeting's monitor, with its TMF and GRF
-            if rec.converged and tmf is None and rec.dt > 0:  # (dt 0: a step's last state iterated on)
+            # a converged increment is reported by the targeting, with its TMF and GRF (its monitor's
+            # call, or after the step for a last state iterated on, dt 0)
+            if rec.converged and tmf is None:
                 return
             r = f"{rec.residuals[-1]:.2e} N" if rec.residuals else "-"
             if rec.force_ratios and np.isfinite(rec.force_ratios[-1]):

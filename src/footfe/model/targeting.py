@@ -207,11 +207,14 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
             if log:
                 log(f"TMF trial {k}: TMF = {over[0]:.1f} N -> vertical GRF = {over[1]:.1f} N, over the target by more than "
                     f"{rel_tol:.1%}: back to the converged increment at TMF {reached:.1f} N (GRF {g_b:.1f} N)")
-        elif checkpoint and not np.array_equal(monitored[0], solver.u):
+        elif not np.array_equal(monitored[0], solver.u):
             # the state the step ended on: an increment the force criterion took early is iterated
             # on after the monitor's last call (NewtonSolver.run_step), and a resume starts from
             # the state the run reported (the coarse push-off's, 0.05 mm from its last monitored one)
-            checkpoint(solver.u, reached)
+            if progress:
+                progress(solver.history[-1], reached, float(fm.grf(solver.reactions())[2]))
+            if checkpoint:
+                checkpoint(solver.u, reached)
         grf = fm.grf(solver.reactions())
         hist.append((reached, float(grf[2])))
         if not overshot:
@@ -329,8 +332,11 @@ def _controlled(fm, solver, tmf, control, muscle_scale, name, progress, checkpoi
 
     summ = solver.run_step(step, monitor=monitor, control=control, last_early=bool(settling))
     reached = tmf + summ.load_change
-    if summ.converged and checkpoint and solver.history[-1].dt == 0.0:
-        checkpoint(solver.u, reached)  # the last increment iterated on after the monitor's call
+    if summ.converged and solver.history[-1].dt == 0.0:  # the last increment iterated on after the monitor's call
+        if progress:
+            progress(solver.history[-1], reached, float(fm.grf(solver.reactions())[2]))
+        if checkpoint:
+            checkpoint(solver.u, reached)
     return reached, summ.converged, (summ.message if summ.converged else
                                      f"the controlled step {name!r} to the GRF target did not converge: {summ.message}")
 
