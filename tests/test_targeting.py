@@ -301,6 +301,9 @@ class _Augmented:
     def max_excess(self):
         return self.excess
 
+    def current_excess(self):
+        return self.excess
+
     def begin_increment(self, u, renew=True):
         if self._pending is not None and self.fail_once:
             self._failed = True  # the attempt with an update pending did not converge: this is its retry
@@ -535,11 +538,12 @@ def test_an_overlap_update_that_pushes_a_joint_past_its_tolerance_is_undone_and_
 
 
 @pytest.mark.parametrize("excess", [20.0, 0.5])
-def test_a_landing_that_an_update_follows_is_taken_by_the_force_criterion_else_iterated_on(excess):
-    """With augmented contacts, the landing's last increment may be accepted by the force criterion
-    as an intermediate one: kept as it is where an update follows (its step starts from it), and
-    iterated on at the same load to a step's last criteria where none does (every contact within
-    its tolerance), so the reported state meets them either way."""
+def test_a_landing_that_an_update_follows_is_taken_by_the_force_criterion_else_converged_as_the_last(excess):
+    """With augmented contacts, the landing's last increment is accepted by the force criterion, as
+    an intermediate one, at an iterate where a contact is over its tolerance (an update's step starts
+    from it); where every contact is within it, the landing is the reported state and converges to
+    a step's last criteria (not taken early and iterated on: that cost the coarse landing 4 more
+    iterations), so the reported state meets them either way."""
     toy = _Toy()
     aug = _Augmented(3 * len(toy.model.nodes), excess=excess)
     recs = []
@@ -548,9 +552,7 @@ def test_a_landing_that_an_update_follows_is_taken_by_the_force_criterion_else_i
     r = find_tmf(toy, solver, target=1.0, rel_tol=0.01, tmf0=0.05, reach=2.0, augment=[aug])
     assert r.converged, r.message
     landing = [x for x in recs if x.step == "tmf landing" and x.converged]
-    assert landing[0].early and landing[0].dt > 0
-    iterated = [x for x in landing if x.dt == 0.0]
-    assert len(iterated) == (0 if excess > 1.0 else 1)
+    assert len(landing) == 1 and landing[0].dt > 0 and landing[0].early == (excess > 1.0)
     assert (aug.updates > 0) == (excess > 1.0)
     # the state reported: within a step's last criteria, by an update's step or the iterating on
     assert not recs[-1].early

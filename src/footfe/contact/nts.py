@@ -955,6 +955,10 @@ class NodeToSurface:
         multiple of it (> 1: an augmentation would follow); 0 for a law without one."""
         return self.excess_conv
 
+    def current_excess(self) -> float:
+        """:meth:`max_excess` at the last evaluated iterate (not yet accepted)."""
+        return self._excess(self._last)
+
     # --------------------------------------------------------------------------- constraints
     def coupled_bodies(self, model: Model) -> list[set[int]]:
         """Groups of bodies this pair ties together for the rigid-body check. A body held only
@@ -1092,6 +1096,9 @@ class TwoPass:
 
     def max_excess(self) -> float:
         return max(c.max_excess() for c in self.passes)
+
+    def current_excess(self) -> float:
+        return max(c.current_excess() for c in self.passes)
 
     def coupled_bodies(self, model: Model) -> list[set[int]]:
         return [g for c in self.passes for g in c.coupled_bodies(model)]

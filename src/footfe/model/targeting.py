@@ -312,9 +312,10 @@ def _controlled(fm, solver, tmf, control, muscle_scale, name, progress, checkpoi
     once, halved on a cutback); ``one_increment``: no cutback (an augmentation update, which a
     cut-back increment would repeat). ``settling``: the augmented contacts whose updates follow
     this step where any of them ends it over its tolerance: its last increment may then be taken
-    by the force criterion, as an intermediate one (the update's step starts from it, renews the
-    facets and converges to the last one's criteria; the standard landing spent iterations 6-10 at
-    0.02-1.3 N on a plantar node cycling on its contact kink, session 36), else it is iterated on."""
+    by the force criterion at an iterate where one is over it (``current_excess``), as an
+    intermediate one (the update's step starts from it, renews the facets and converges to the last
+    one's criteria; the standard landing spent iterations 6-10 at 0.02-1.3 N on a plantar node
+    cycling on its contact kink, session 36)."""
     step = fm.step(name, tmf, muscle_scale)
     inc = step.incrementation
     step = replace(step, incrementation=replace(inc, initial=1.0, maximum=1.0,
@@ -330,7 +331,11 @@ def _controlled(fm, solver, tmf, control, muscle_scale, name, progress, checkpoi
             return StopAsIs()
         return None
 
-    summ = solver.run_step(step, monitor=monitor, control=control, last_early=bool(settling))
+    # taken early only at an iterate that an update will follow: iterated on instead, a state the
+    # force criterion took cost the coarse landing 4 more iterations where the last one's criteria
+    # needed none (session 36)
+    early = (lambda: max(c.current_excess() for c in settling) > 1.0) if settling else False
+    summ = solver.run_step(step, monitor=monitor, control=control, last_early=early)
     reached = tmf + summ.load_change
     if summ.converged and solver.history[-1].dt == 0.0:  # the last increment iterated on after the monitor's call
         if progress:

@@ -90,6 +90,9 @@ class SolverOptions:
     # update step that keeps its facets starts in equilibrium, and took 5 iterations at 1e-2 to
     # 1.3e-3 N before the update at iteration 6, session 36). None: as any other iterate
     force_norm_before_update: int | None = None
+    # where set (NewtonSolver.run_step's last_early, a callable), the force criterion may take an
+    # increment early only while it returns True: asked at the iterate it would take
+    early_if: object = None
     displacement_tol: float = 1e-2  # ABAQUS C_n^alpha
     max_iterations: int = 16
     # mm: a Newton correction moving any DOF further than this is scaled down to it before the line
@@ -621,7 +624,7 @@ class NewtonSolver:
 
     def run_step(self, step: Step,
                  monitor: Callable[[float, np.ndarray, np.ndarray], float | StopAsIs | None] | None = None,
-                 control: ReactionControl | None = None, last_early: bool = False) -> StepSummary:
+                 control: ReactionControl | None = None, last_early=False) -> StepSummary:
         """Solve one step from the current state; on failure the state stays at the last converged increment.
 
         ``monitor(t, reactions, u)`` is called after every converged increment with the step time
@@ -638,9 +641,10 @@ class NewtonSolver:
         change, and the solver's loads end at f_start + load_change * pattern.
 
         ``last_early``: the step's last increment may be taken by the force criterion as an
-        intermediate one is (SolverOptions.force_norm_after); the monitor then decides: StopAsIs
-        keeps it (a caller whose next step starts from it anyway), anything else has it iterated
-        on at the same load to the last one's criteria."""
+        intermediate one is (SolverOptions.force_norm_after); a callable: only at an iterate where
+        it returns True. The monitor then decides: StopAsIs keeps it (a caller whose next step
+        starts from it anyway), anything else has it iterated on at the same load to the last
+        one's criteria."""
         opt, system, n = _step_options(self.options, step), self.system, self.model.n_dof
         if opt.check_constraints and step not in self.model.steps:
             check_constraints(self.model, step, self.coupled)
@@ -692,8 +696,10 @@ class NewtonSolver:
             flux = np.union1d(dofs_c, np.flatnonzero(f_ext if control is None else f_ext + control.pattern))
             lsc = opt.line_search_on_cutback
             opt_i = (replace(opt, line_search=True) if damped is not None and (lsc is None or damped < lsc) else opt)
-            if t + dt >= T_stop * (1 - 1e-12) and not last_early:
-                opt_i = replace(opt_i, force_norm_after=None)  # the step's last: the state it reports
+            if t + dt >= T_stop * (1 - 1e-12):
+                # the step's last: the state it reports, unless the caller's last_early says it is not
+                opt_i = (replace(opt_i, force_norm_after=None) if not last_early
+                         else replace(opt_i, early_if=last_early) if callable(last_early) else opt_i)
             # only the first increment from an unloaded state: a resumed or restored loaded state is
             # an equilibrium whose contacts have closed, and held and released there it paid a
             # release stage on every resume
@@ -1041,7 +1047,8 @@ def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt,
         r2, f2 = float(np.linalg.norm(R[free])), (float(np.linalg.norm(f_int[flux])) if flux is not None and len(flux) else 0.0)
         rec.force_ratios.append(r2 / f2 if f2 > 0 else float("nan"))
         norm_from = opt.slow_after if opt.force_norm_after is None else opt.force_norm_after
-        if it > norm_from and not res_ok and opt.force_norm_tol is not None and f2 > 0:
+        if (it > norm_from and not res_ok and opt.force_norm_tol is not None and f2 > 0
+                and (opt.early_if is None or opt.early_if())):
             res_ok = r2 <= opt.force_norm_tol * f2
             rec.early = res_ok and not settled
             settled = settled or res_ok  # the force criterion needs no small correction (ANSYS's alone)
