@@ -331,9 +331,9 @@ def _controlled(fm, solver, tmf, control, muscle_scale, name, progress, checkpoi
             return StopAsIs()
         return None
 
-    # taken early only at an iterate that an update will follow: iterated on instead, a state the
-    # force criterion took cost the coarse landing 4 more iterations where the last one's criteria
-    # needed none (session 36)
+    # early only at an iterate an update will follow: where none does, the landing is the reported
+    # state, and taking it early then iterating on cost the coarse landing 4 more iterations than
+    # converging it to the last one's criteria at once (session 36)
     early = (lambda: max(c.current_excess() for c in settling) > 1.0) if settling else False
     summ = solver.run_step(step, monitor=monitor, control=control, last_early=early)
     reached = tmf + summ.load_change

@@ -92,7 +92,7 @@ class SolverOptions:
     force_norm_before_update: int | None = None
     # where set (NewtonSolver.run_step's last_early, a callable), the force criterion may take an
     # increment early only while it returns True: asked at the iterate it would take
-    early_if: object = None
+    early_if: Callable[[], bool] | None = None
     displacement_tol: float = 1e-2  # ABAQUS C_n^alpha
     max_iterations: int = 16
     # mm: a Newton correction moving any DOF further than this is scaled down to it before the line
