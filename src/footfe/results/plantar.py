@@ -165,7 +165,7 @@ def sensor_grid(xy: np.ndarray, force: np.ndarray, pitch: float = 5.0, origin: t
     grid's total force equals the nodes' total exactly. ``area`` (n,), the nodes' tributary
     areas (mm^2): each node's force is first spread evenly over a square of its area (k x k
     points at most pitch / 2 apart), so a node wider than a sensor (the coarse foot's plantar
-    skin: up to ~40 mm^2 against 25) does not pile its force into one. Returns (pressure (ny, nx)
+    skin: up to 80 mm^2 against 25) does not pile its force into one. Returns (pressure (ny, nx)
     MPa, x_edges (nx + 1,), y_edges (ny + 1,)); sensor (j, i) spans x_edges[i:i+2], y_edges[j:j+2].
 
     >>> p, xe, ye = sensor_grid(np.array([[2.5, 2.5]]), np.array([10.0]), pitch=5.0, origin=(0.0, 0.0))
@@ -177,6 +177,8 @@ def sensor_grid(xy: np.ndarray, force: np.ndarray, pitch: float = 5.0, origin: t
     """
     xy = np.asarray(xy, float)
     force = np.asarray(force, float)
+    if pitch <= 0:
+        raise ValueError(f"sensor pitch must be > 0 mm, got {pitch}")
     if area is not None:
         side = np.sqrt(np.maximum(np.asarray(area, float), 0.0))
         k = int(min(8, max(1, np.ceil(2.0 * side.max() / pitch)))) if len(side) else 1
@@ -184,8 +186,6 @@ def sensor_grid(xy: np.ndarray, force: np.ndarray, pitch: float = 5.0, origin: t
         d = np.stack(np.meshgrid(off, off, indexing="ij"), -1).reshape(-1, 2)  # (k^2, 2)
         xy = (xy[:, None, :] + side[:, None, None] * d[None]).reshape(-1, 2)
         force = np.repeat(force / k**2, k**2)
-    if pitch <= 0:
-        raise ValueError(f"sensor pitch must be > 0 mm, got {pitch}")
     lo = np.floor((xy.min(axis=0) if origin is None else np.asarray(origin)) / pitch) * pitch - pitch
     hi = xy.max(axis=0) + 2 * pitch
     nx, ny = (np.ceil((hi - lo) / pitch)).astype(int)
@@ -207,8 +207,8 @@ def regional_sensor_peaks(xy: np.ndarray, force: np.ndarray, masks: dict[str, np
                           pitch: float = 5.0, area: np.ndarray | None = None) -> dict[str, float]:
     """Each region's peak pressure on a simulated pressure platform (MPa): the whole foot's
     :func:`sensor_grid` (``area``: the nodes' tributary areas, as there), each loaded sensor given to
-    the region whose nodes put the largest share of its force there. A nodal peak (CPRESS at one skin node) is the field's value at a point; a
-    platform's is the mean over a sensor (emed: 5 mm; in vivo sub-MTH values come from these), and
+    the region whose nodes put the largest share of its force there. A nodal peak (CPRESS at one
+    skin node) is the field's value at a point; a platform's is the mean over a sensor (emed: 5 mm; in vivo sub-MTH values come from these), and
     is not raised by a node of tiny tributary area pressed at a rim (the standard foot's lateral
     border: 977 kPa on 0.06 mm^2, 0.06 N).
 
@@ -217,17 +217,17 @@ def regional_sensor_peaks(xy: np.ndarray, force: np.ndarray, masks: dict[str, np
     >>> {k: round(v, 3) for k, v in regional_sensor_peaks(xy, np.array([5.0, 2.5, 1.0]), masks).items()}
     {'a': 0.2, 'b': 0.04}
     """
+    names = list(masks)
+    if not names:
+        return {}
     xy = np.asarray(xy, float)
     force = np.asarray(force, float)
     grid, _, _ = sensor_grid(xy, force, pitch, area=area)
-    names = list(masks)
     # the same grid for each region's own nodes (the same xy: the same sensors)
-    shares = np.stack([sensor_grid(xy, np.where(masks[r], force, 0.0), pitch, area=area)[0] for r in names]) if names else None
-    out = {}
-    if shares is None:
-        return out
+    shares = np.stack([sensor_grid(xy, np.where(masks[r], force, 0.0), pitch, area=area)[0] for r in names])
     owner = np.argmax(shares, axis=0)
     loaded = grid > 0
+    out = {}
     for k, r in enumerate(names):
         mine = loaded & (owner == k) & (shares[k] > 0)
         out[r] = float(grid[mine].max()) if mine.any() else 0.0
