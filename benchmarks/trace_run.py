@@ -13,7 +13,7 @@ solve, ``pardiso-s`` / ``pardiso-d``, and the conjugate gradients, ``cg``), the 
 inside the line search and outside it (``ls-system-K``, ``system-K``; of which the solids,
 ``asm-K``, the foot-pad contact, ``contact-FOOT_PAD-K``, and the articular pairs together,
 ``contact-joints-K``), the residual-only ones (``-f``) and the free-free block's extraction
-(``K_ff``).
+(``K_ff``); once the solve ends, a ``[time] results`` line for each part of writing the results.
 """
 
 from __future__ import annotations
@@ -103,6 +103,35 @@ def _install_timers() -> None:
         return out
 
     newton._increment = reported
+
+    # the results stage, once the solve has ended: one [time] line per part
+    import footfe.run as run
+
+    def post(name):
+        fn = getattr(run, name)
+
+        @functools.wraps(fn)
+        def wrapper(*args, **kwargs):
+            t = time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                print(f"[time] results {name} {time.perf_counter() - t:.1f} s", flush=True)
+        setattr(run, name, wrapper)
+
+    for name in ("case_summary", "write_plantar_outputs", "write_history", "write_results", "write_case_tables"):
+        post(name)
+    import footfe.results.contact as contact
+    contact_writer = contact.write_contact_results
+
+    def contact_timed(*args, **kwargs):
+        t = time.perf_counter()
+        try:
+            return contact_writer(*args, **kwargs)
+        finally:
+            print(f"[time] results write_contact_results {time.perf_counter() - t:.1f} s", flush=True)
+
+    contact.write_contact_results = contact_timed
 
 
 def main() -> None:

@@ -6,7 +6,6 @@ are logarithmic (ABAQUS LE); truss force in N along the current axis, truss stra
 
 from __future__ import annotations
 
-import csv
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -142,32 +141,38 @@ def write_pvd(path: str | Path, datasets: list[dict]) -> Path:
     return path
 
 
+def _write_rows(fh, row_format: str, table: np.ndarray, chunk: int = 20000) -> None:
+    """Rows of ``table`` (n, k) through one %-format per row, formatted a chunk of rows per call:
+    csv.writer's per-row loop took 3.6 s for the standard foot's 469k element rows."""
+    for i in range(0, len(table), chunk):
+        block = table[i:i + chunk]
+        fh.write((row_format * len(block)) % tuple(block.ravel().tolist()))
+
+
 def write_nodal_csv(model: Model, u: np.ndarray, reactions: np.ndarray, path: str | Path) -> Path:
     """``node,u1,u2,u3,rf1,rf2,rf3`` with the deck's node labels."""
     path = Path(path)
-    u3 = np.asarray(u).reshape(-1, 3)
-    r3 = np.asarray(reactions).reshape(-1, 3)
-    with path.open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["node", "u1", "u2", "u3", "rf1", "rf2", "rf3"])
-        for lab, a, r in zip(model.node_labels, u3, r3):
-            w.writerow([int(lab), *(f"{v:.9e}" for v in a), *(f"{v:.9e}" for v in r)])
+    table = np.column_stack([np.asarray(model.node_labels, float), np.asarray(u).reshape(-1, 3),
+                             np.asarray(reactions).reshape(-1, 3)])
+    with path.open("w") as fh:
+        fh.write("node,u1,u2,u3,rf1,rf2,rf3\n")
+        _write_rows(fh, "%d" + ",%.9e" * 6 + "\n", table)
     return path
 
 
 def write_elements_csv(model: Model, u: np.ndarray, path: str | Path) -> Path:
     """``element,type,s11,s22,s33,s12,s13,s23,mises,truss_force,truss_strain`` (MPa, N)."""
     path = Path(path)
-    with path.open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["element", "type", "s11", "s22", "s33", "s12", "s13", "s23", "mises", "truss_force", "truss_strain"])
+    with path.open("w") as fh:
+        fh.write("element,type,s11,s22,s33,s12,s13,s23,mises,truss_force,truss_strain\n")
         for b, f in zip(model.blocks, element_fields(model, u)):
+            labels = np.asarray(f.labels, float)
             if f.stress is not None:
-                for lab, s, vm in zip(f.labels, f.stress, f.mises):
-                    w.writerow([int(lab), b.element_type, *(f"{v:.9e}" for v in s), f"{vm:.9e}", "", ""])
+                _write_rows(fh, f"%d,{b.element_type}" + ",%.9e" * 7 + ",,\n",
+                            np.column_stack([labels, f.stress, f.mises]))
             else:
-                for lab, n, e in zip(f.labels, f.force, f.strain):
-                    w.writerow([int(lab), b.element_type, *[""] * 7, f"{n:.9e}", f"{e:.9e}"])
+                _write_rows(fh, f"%d,{b.element_type}" + "," * 7 + ",%.9e,%.9e\n",
+                            np.column_stack([labels, f.force, f.strain]))
     return path
 
 
