@@ -104,11 +104,14 @@ def _install_timers() -> None:
 
     newton._increment = reported
 
-    # the results stage, once the solve has ended: one [time] line per part
+    # the results stage, once the solve has ended: one [time] line per part (run() imports the
+    # writers of footfe.results when it is called, so their modules' attributes are the ones to wrap)
+    import footfe.results.contact as contact
+    import footfe.results.fields as fields
     import footfe.run as run
 
-    def post(name):
-        fn = getattr(run, name)
+    def post(module, name):
+        fn = getattr(module, name)
 
         @functools.wraps(fn)
         def wrapper(*args, **kwargs):
@@ -117,21 +120,12 @@ def _install_timers() -> None:
                 return fn(*args, **kwargs)
             finally:
                 print(f"[time] results {name} {time.perf_counter() - t:.1f} s", flush=True)
-        setattr(run, name, wrapper)
+        setattr(module, name, wrapper)
 
-    for name in ("case_summary", "write_plantar_outputs", "write_history", "write_results", "write_case_tables"):
-        post(name)
-    import footfe.results.contact as contact
-    contact_writer = contact.write_contact_results
-
-    def contact_timed(*args, **kwargs):
-        t = time.perf_counter()
-        try:
-            return contact_writer(*args, **kwargs)
-        finally:
-            print(f"[time] results write_contact_results {time.perf_counter() - t:.1f} s", flush=True)
-
-    contact.write_contact_results = contact_timed
+    for name in ("case_summary", "write_plantar_outputs", "write_history", "write_case_tables"):
+        post(run, name)
+    post(fields, "write_results")
+    post(contact, "write_contact_results")
 
 
 def main() -> None:
