@@ -110,6 +110,21 @@ def test_sha256_and_provenance(tmp_path):
     json.dumps(p)  # JSON-ready
 
 
+def test_winding_number_is_the_solid_angle_a_closed_box_subtends_over_4_pi():
+    """Exact values of the generalised winding number (Jacobson et al. 2013) for a closed box: 1
+    inside, 0 outside, 1/2 on a face, 1/4 on an edge, 1/8 at a corner; chunked passes (on the
+    thread pool) agree with one."""
+    from footfe.results.contact import closed_boundary, winding_number
+    from footfe.verification.box import box_tets
+
+    nodes, tets = box_tets((2.0, 3.0, 4.0), (2, 3, 2))
+    tri = closed_boundary(tets)
+    p = np.array([[1.0, 1.5, 2.0], [5.0, 1.0, 1.0], [1.0, 1.5, 0.0], [0.0, 0.0, 2.0], [0.0, 0.0, 0.0]])
+    w = winding_number(p, nodes, tri)
+    assert w == pytest.approx([1.0, 0.0, 0.5, 0.25, 0.125], abs=1e-12)
+    np.testing.assert_allclose(winding_number(p, nodes, tri, chunk=2), w, rtol=0, atol=1e-15)
+
+
 def test_bone_overlap_finds_either_bone_inside_the_other_to_its_depth():
     """Two boxes, B's end pushed 0.5 mm into A's face (B narrower, so A's face is the nearest A
     boundary to every B node inside A): B's end nodes are inside A at 0.5 mm, and A's face nodes

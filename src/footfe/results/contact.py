@@ -131,17 +131,33 @@ def winding_number(points: np.ndarray, x: np.ndarray, tri: np.ndarray, chunk: in
     array([1., 0.])
     """
     out = np.empty(len(points))
-    A, B, C = x[tri[:, 0]], x[tri[:, 1]], x[tri[:, 2]]
-    # points per pass such that each (points x triangles x 3) temporary stays near 50 MB
-    chunk = chunk or max(1, int(2e6 // max(len(tri), 1)))
-    for i in range(0, len(points), chunk):
-        p = points[i:i + chunk, None, :]
-        a, b, c = A[None] - p, B[None] - p, C[None] - p
-        la, lb, lc = (np.linalg.norm(v, axis=2) for v in (a, b, c))
-        det = np.einsum("pij,pij->pi", a, np.cross(b, c))
-        den = (la * lb * lc + np.einsum("pij,pij->pi", a, b) * lc + np.einsum("pij,pij->pi", b, c) * la
-               + np.einsum("pij,pij->pi", c, a) * lb)
+    # coordinates as separate (points, triangles) arrays: elementwise products instead of norm,
+    # cross and einsum over a trailing axis of 3 (standard foot, all joints: 7.3 s -> 2.0 s)
+    A, B, C = (np.ascontiguousarray(x[tri[:, k]].T) for k in range(3))  # (3, triangles) each
+    # points per pass such that each (points x triangles) temporary stays near 8 MB
+    chunk = chunk or max(1, int(1e6 // max(len(tri), 1)))
+
+    def solid_angles(i: int) -> None:
+        p = points[i:i + chunk]
+        ax, ay, az = (A[k][None, :] - p[:, k, None] for k in range(3))
+        bx, by, bz = (B[k][None, :] - p[:, k, None] for k in range(3))
+        cx, cy, cz = (C[k][None, :] - p[:, k, None] for k in range(3))
+        la, lb, lc = np.sqrt(ax * ax + ay * ay + az * az), np.sqrt(bx * bx + by * by + bz * bz), np.sqrt(cx * cx + cy * cy + cz * cz)
+        det = ax * (by * cz - bz * cy) + ay * (bz * cx - bx * cz) + az * (bx * cy - by * cx)
+        den = (la * lb * lc + (ax * bx + ay * by + az * bz) * lc + (bx * cx + by * cy + bz * cz) * la
+               + (cx * ax + cy * ay + cz * az) * lb)
         out[i:i + chunk] = np.arctan2(det, den).sum(axis=1) / (2.0 * np.pi)
+
+    starts = range(0, len(points), chunk)
+    if len(starts) > 1:  # NumPy's elementwise kernels release the GIL: the passes share the cores
+        from concurrent.futures import ThreadPoolExecutor
+
+        from footfe.solver.assembly import default_threads
+
+        with ThreadPoolExecutor(default_threads()) as pool:
+            list(pool.map(solid_angles, starts))
+    else:
+        solid_angles(0)
     return out
 
 
