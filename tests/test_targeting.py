@@ -438,6 +438,41 @@ def test_an_overlap_update_that_raises_the_overlap_is_undone_and_stops_them():
     assert saved[-1][1] == pytest.approx(r.tmf, rel=1e-12)
 
 
+def test_an_overlap_update_is_judged_at_its_first_iterate_within_the_force_criterion():
+    """With the force criterion on, a forced update is judged at the first iterate after it that the
+    criterion would take: where the overlap there is not under 0.9 x what it was (the standard
+    push-off: 1.43 -> 1.45 x, 9 iterations to converge, session 37) the step ends at that iterate
+    and the state before the update is kept (the last checkpoint, the solver's), as when a converged
+    update raised it; where the overlap fell, the update converges to a step's last criteria."""
+    class _Kicked(_Augmented):
+        # the update moves the forces (as new multipliers do) until its increment is accepted
+        def evaluate(self, u, tangent=True):
+            f, K, ok = super().evaluate(u, tangent)
+            if self._pending is not None:
+                f[3 * toy.top + 2] += 1e-3
+            return f, K, ok
+
+    for raised in (True, False):
+        toy = _Toy(initial_increment=0.05)
+        aug = _Kicked(3 * len(toy.model.nodes), excess=0.9)
+        recs, saved = [], []
+        opts = SolverOptions(force_norm_tol=0.05, residual_tol=1e-9, displacement_tol=1e-9)
+        solver = NewtonSolver(toy.model, opts, contributions=[aug], on_increment=recs.append)
+        # the update's effect is seen at the iterates after it (aug._pending), before it is accepted
+        made = lambda: aug._pending is not None or aug.updates > 0  # noqa: E731
+        r = find_tmf(toy, solver, target=1.0, rel_tol=0.01, tmf0=0.5, augment=[aug],
+                     checkpoint=lambda u, t: saved.append((u.copy(), t)),
+                     overlap_excess=lambda u: 1.4 + (0.3 if raised else -0.9) * made())
+        assert r.converged and abs(r.grf[2] - 1.0) <= 0.01, r.message
+        update = [x for x in recs if x.step == "augmentation 1"]
+        assert len(update) == 1 and update[0].converged and update[0].early == raised
+        if raised:
+            assert "left it at 1.70 x at its first iterate within the force criterion" in r.message, r.message
+            assert "overlap is 1.40 x" in r.message and np.array_equal(saved[-1][0], solver.u)
+        else:
+            assert "overlap" not in r.message and not recs[-1].early, r.message
+
+
 def test_a_penetration_over_the_tolerance_once_the_updates_stopped_is_named_too():
     """Once the updates stop (an overlap they could not lower), the contacts' multipliers are
     frozen; a penetration over the tolerance at the end (here it grows to 1.2 once they are

@@ -306,7 +306,7 @@ def _failed(fm, solver, unit, hist, why: str) -> TargetingResult:
 
 
 def _controlled(fm, solver, tmf, control, muscle_scale, name, progress, checkpoint, one_increment=False,
-                settling=None):
+                settling=None, judge=None):
     """A reaction-controlled step from the solver's state (at ``tmf``) to ``control.target``:
     returns (TMF reached, converged, message). Its increments ramp the GRF target (the whole way at
     once, halved on a cutback); ``one_increment``: no cutback (an augmentation update, which a
@@ -315,7 +315,10 @@ def _controlled(fm, solver, tmf, control, muscle_scale, name, progress, checkpoi
     by the force criterion at an iterate where one is over it (``current_excess``), as an
     intermediate one (the update's step starts from it, renews the facets and converges to the last
     one's criteria; the standard landing spent iterations 6-10 at 0.02-1.3 N on a plantar node
-    cycling on its contact kink, session 36)."""
+    cycling on its contact kink, session 36). ``judge(u)``: True where the iterate u shows the step
+    is not worth converging (an overlap-forced update that does not lower the overlap): the force
+    criterion then takes it at once and the step ends there (its caller goes back to the state
+    before it)."""
     step = fm.step(name, tmf, muscle_scale)
     inc = step.incrementation
     step = replace(step, incrementation=replace(inc, initial=1.0, maximum=1.0,
@@ -327,14 +330,19 @@ def _controlled(fm, solver, tmf, control, muscle_scale, name, progress, checkpoi
             progress(solver.history[-1], at, float(fm.grf(rf)[2]))
         if checkpoint:
             checkpoint(u, at)
-        if settling and t >= step.incrementation.period * (1 - 1e-12) and max(c.max_excess() for c in settling) > 1.0:
+        last = t >= step.incrementation.period * (1 - 1e-12)
+        if last and ((settling and max(c.max_excess() for c in settling) > 1.0) or (judge and solver.history[-1].early)):
             return StopAsIs()
         return None
 
     # early only at an iterate an update will follow: where none does, the landing is the reported
     # state, and taking it early then iterating on cost the coarse landing 4 more iterations than
     # converging it to the last one's criteria at once (session 36)
-    early = (lambda: max(c.current_excess() for c in settling) > 1.0) if settling else False
+    opt = solver.options
+    after = opt.slow_after if opt.force_norm_after is None else opt.force_norm_after
+    early = (lambda u, it: it > after and max(c.current_excess() for c in settling) > 1.0) if settling else False
+    if judge is not None:
+        early = lambda u, it: judge(u)  # noqa: E731 - from the first iterate within the force criterion
     summ = solver.run_step(step, monitor=monitor, control=control, last_early=early)
     reached = tmf + summ.load_change
     if summ.converged and solver.history[-1].dt == 0.0:  # the last increment iterated on after the monitor's call
@@ -423,11 +431,35 @@ def _update_multipliers(fm, solver, tmf, muscle_scale, augment, n, log, progress
             # edges flipped (the standard push-off's second update began 228 N out of balance and
             # took 5 iterations before its update could act, session 35)
             solver.keep_facets()
+        judged = {}
+
+        def judge(u, forced=overlap):
+            # an update the overlap alone asked for is judged at its first iterate within the force
+            # criterion: at standard every one was undone once converged, 5-9 iterations later
+            # (sessions 35-37; MTP 3's 0.22 mm, a phalanx rim node in metatarsal 3's head)
+            # (once it has lowered the overlap enough the update is converged as any other)
+            if judged.get("progress"):
+                return False
+            judged["excess"] = overlap_excess(u)
+            judged["progress"] = judged["excess"] <= OVERLAP_PROGRESS * forced
+            return not judged["progress"]
+
         # one increment, no cutback: a cut-back increment would repeat the same update
         reached, converged, message = _controlled(fm, solver, tmf, control, muscle_scale, f"augmentation {done + 1}",
-                                                  None, None, one_increment=True)
+                                                  None, None, one_increment=True,
+                                                  judge=judge if before is not None and overlap_excess is not None else None)
         for c in augment:
             c.force_augment = False
+        if converged and before is not None and solver.history[-1].early:
+            state, tmf = before
+            solver.restore_state(state, fm.loads(tmf, muscle_scale).vector(fm.model.n_dof), keep_facets=True)
+            if checkpoint:
+                checkpoint(solver.u, tmf)
+            return tmf, *_frozen(augment, done, f"the bones' overlap is {overlap:.2f} x the bone-penetration tolerance at "
+                                 f"TMF {tmf:.1f} N: the update it asked for left it at {judged['excess']:.2f} x at its first "
+                                 f"iterate within the force criterion (over {OVERLAP_PROGRESS:g} x of it), so the state before "
+                                 "that update is kept; the stop's augmentation does not reach it (it lies where no contact point "
+                                 "of the joint is), so the updates stop there")
         if not converged:
             # the solver is back at the last converged state, from which the search goes on
             # (whether the update is retried or given up): this failure is not the solution's

@@ -90,9 +90,10 @@ class SolverOptions:
     # update step that keeps its facets starts in equilibrium, and took 5 iterations at 1e-2 to
     # 1.3e-3 N before the update at iteration 6, session 36). None: as any other iterate
     force_norm_before_update: int | None = None
-    # where set (NewtonSolver.run_step's last_early, a callable), the force criterion may take an
-    # increment early only while it returns True: asked at the iterate it would take
-    early_if: Callable[[], bool] | None = None
+    # where set (NewtonSolver.run_step's last_early, a callable), the force criterion takes an
+    # increment early only where early_if(u, iteration) returns True: asked at an iterate within
+    # it (past force_norm_after or not: the callable decides) where no update is pending
+    early_if: Callable[[np.ndarray, int], bool] | None = None
     displacement_tol: float = 1e-2  # ABAQUS C_n^alpha
     max_iterations: int = 16
     # mm: a Newton correction moving any DOF further than this is scaled down to it before the line
@@ -641,8 +642,9 @@ class NewtonSolver:
         change, and the solver's loads end at f_start + load_change * pattern.
 
         ``last_early``: the step's last increment may be taken by the force criterion as an
-        intermediate one is (SolverOptions.force_norm_after); a callable: only at an iterate where
-        it returns True. The monitor then decides: StopAsIs keeps it (a caller whose next step
+        intermediate one is (SolverOptions.force_norm_after); a callable ``(u, iteration) -> bool``:
+        only at an iterate where it returns True (SolverOptions.early_if), from whichever iteration
+        it says. The monitor then decides: StopAsIs keeps it (a caller whose next step
         starts from it anyway), anything else has it iterated on at the same load to the last
         one's criteria."""
         opt, system, n = _step_options(self.options, step), self.system, self.model.n_dof
@@ -1047,12 +1049,18 @@ def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt,
         r2, f2 = float(np.linalg.norm(R[free])), (float(np.linalg.norm(f_int[flux])) if flux is not None and len(flux) else 0.0)
         rec.force_ratios.append(r2 / f2 if f2 > 0 else float("nan"))
         norm_from = opt.slow_after if opt.force_norm_after is None else opt.force_norm_after
-        if (it > norm_from and not res_ok and opt.force_norm_tol is not None and f2 > 0
-                and (opt.early_if is None or opt.early_if())):
-            res_ok = r2 <= opt.force_norm_tol * f2
-            rec.early = res_ok and not settled
-            settled = settled or res_ok  # the force criterion needs no small correction (ANSYS's alone)
-            by_norm = f"accepted by the force-norm criterion (||R|| {r2:.3g} N <= {opt.force_norm_tol:g} x {f2:.3g} N)" if res_ok else ""
+        within = opt.force_norm_tol is not None and f2 > 0 and r2 <= opt.force_norm_tol * f2
+        if res_ok or not within:
+            by_force = False
+        elif opt.early_if is None:
+            by_force = it > norm_from
+        else:
+            # not asked while an update is pending: that iterate is refused for the update anyway
+            by_force = not system.hook("update_pending") and opt.early_if(u, it)
+        rec.early = by_force and not settled
+        if by_force:
+            res_ok = settled = True  # the force criterion needs no small correction (ANSYS's alone)
+            by_norm = f"accepted by the force-norm criterion (||R|| {r2:.3g} N <= {opt.force_norm_tol:g} x {f2:.3g} N)"
         # a node cycling between two near-equilibria (a contact point at a facet edge or stick/slip
         # boundary) keeps the correction large while the residual dips inside the tolerance once
         # per cycle (measured: period-3 cycles 0.1 / 0.016 / 0.0044 N, q ~ 0.5 N): once slow, a
