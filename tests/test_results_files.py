@@ -13,7 +13,6 @@ import scipy
 
 from footfe.materials import material_from_dict
 from footfe.model.model import Model, SolidBlock
-from footfe.results.contact import add_to_vtu
 from footfe.results.fields import read_field_data, write_pvd, write_vtu
 from footfe.verification.box import box_tets
 
@@ -29,16 +28,14 @@ def test_vtu_has_principal_strains_extra_cell_data_and_field_data(tmp_path):
     u = model.nodes * (lam - 1)
     region = np.arange(len(model.solid_blocks[0].elements)) % 3
     path = write_vtu(model, u, np.zeros_like(u), tmp_path / "r.vtu", extra_cell_data={"UNDER_MTH": {"SOFT_TISSUE": region}},
-                     field_data={"TMF_N": 2382.5, "GRF_Z_N": 623.1})
+                     field_data={"TMF_N": 2382.5, "GRF_Z_N": 623.1}, extra_point_data={"CPRESS": np.full(len(u), 0.25)})
     m = meshio.read(path)
     np.testing.assert_allclose(m.cell_data["LE_MAX_PRINCIPAL"][0], np.log(1.2), atol=1e-12)
     np.testing.assert_allclose(m.cell_data["LE_MIN_PRINCIPAL"][0], np.log(0.75), atol=1e-12)
     np.testing.assert_allclose(m.cell_data["LE_MAX_SHEAR"][0], 0.5 * np.log(1.2 / 0.75), atol=1e-12)
     assert (m.cell_data["UNDER_MTH"][0] == region).all()
     assert read_field_data(path) == {"TMF_N": 2382.5, "GRF_Z_N": 623.1}
-    # adding the contact point data keeps the field data (meshio alone would drop it)
-    add_to_vtu(model, path)
-    assert read_field_data(path)["TMF_N"] == 2382.5 and "CPRESS" in meshio.read(path).point_data
+    assert (m.point_data["CPRESS"] == 0.25).all()
     # a light frame: mesh and point data only
     light = write_vtu(model, u, np.zeros_like(u), tmp_path / "l.vtu", cell_fields=False, extra_point_data={"CPRESS": np.ones(len(u))})
     ml = meshio.read(light)

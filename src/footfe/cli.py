@@ -83,10 +83,11 @@ def solve(
         _fail(str(exc))
     # write into a temporary folder first so a crash never leaves a half-written results folder
     tmp = Path(tempfile.mkdtemp(prefix=".footfe-", dir=out.parent if out.parent.exists() else None))
-    write_results(model, sol, tmp, extra={"deck": str(deck), "wall_time_s": round(wall, 3), "footfe_version": __version__})
-    if model.contact_pairs:
-        from footfe.results.contact import write_contact_results
+    from footfe.results.contact import point_fields, write_contact_results
 
+    write_results(model, sol, tmp, extra={"deck": str(deck), "wall_time_s": round(wall, 3), "footfe_version": __version__},
+                  extra_point_data=point_fields(model) if model.contact_pairs else None)
+    if model.contact_pairs:
         write_contact_results(model, tmp, prefix=result_prefix(sol.converged))
     if out.exists():
         shutil.rmtree(out)

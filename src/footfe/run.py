@@ -457,7 +457,7 @@ def run(cfg: Config, out: Path | None = None, resume: bool = False, overwrite: b
         summary["paraview"]["final"] = f"{prefix}results.vtu"
         summary["paraview"]["collection"] = "results.pvd"
         write_results(fm.model, sol, cdir, extra=summary, extra_cell_data={"UNDER_MTH": {"SOFT_TISSUE": soft_tissue_regions(fm)}},
-                      field_data={"TMF_N": result.tmf, "GRF_Z_N": float(result.grf[2])})
+                      field_data={"TMF_N": result.tmf, "GRF_Z_N": float(result.grf[2])}, extra_point_data=point_fields(fm.model))
         write_contact_results(fm.model, cdir, prefix=prefix)
         write_pvd(cdir / "results.pvd", [{"file": cdir / f"{prefix}results.vtu", "timestep": result.tmf, "name": case.name}])
         write_case_tables(summary, cdir, prefix)

@@ -1,5 +1,5 @@
 """Contact result fields: per slave node CPRESS, CSHEAR1, CSHEAR2, COPEN, CSTATUS (ABAQUS names)
-and per-pair totals, as arrays, as ``contact.csv`` and as VTU point data.
+and per-pair totals, as arrays, as ``contact.csv`` and as VTU point data (:func:`point_fields`).
 
 Units: CPRESS and CSHEAR in MPa, COPEN in mm (clearance, negative = penetration), forces in N.
 CSHEAR1/2 are the friction tractions on the slave along t1/t2: t1 the normalised projection of
@@ -80,31 +80,15 @@ def point_fields(model: Model) -> dict[str, np.ndarray]:
     return out
 
 
-def add_to_vtu(model: Model, vtu: str | Path) -> None:
-    """Add the contact point data to an existing VTU written by footfe.results.fields."""
-    import meshio
-
-    from footfe.results.fields import _add_field_data, read_field_data
-
-    keep = read_field_data(vtu)  # meshio does not write field data back
-    mesh = meshio.read(vtu)
-    mesh.point_data.update(point_fields(model))
-    mesh.field_data = {}
-    mesh.write(vtu)
-    if keep:
-        _add_field_data(Path(vtu), keep)
-
-
 def write_contact_results(model: Model, out_dir: str | Path, prefix: str = "") -> Path | None:
-    """contact.csv, contact.json (totals per pair) and the VTU point data, in a results folder."""
+    """contact.csv and contact.json (totals per pair) in a results folder; the VTU's contact
+    point data is :func:`point_fields`, written with the rest (footfe.results.fields.write_results:
+    added afterwards, reading and writing the standard foot's results.vtu again took 3.8 s)."""
     if not contact_states(model):
         return None
     out = Path(out_dir)
     path = write_contact_csv(model, out / f"{prefix}contact.csv")
     (out / f"{prefix}contact.json").write_text(json.dumps(contact_totals(model), indent=2))
-    vtu = out / f"{prefix}results.vtu"
-    if vtu.exists():
-        add_to_vtu(model, vtu)
     return path
 
 

@@ -7,6 +7,7 @@ are logarithmic (ABAQUS LE); truss force in N along the current axis, truss stra
 from __future__ import annotations
 
 import json
+import weakref
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -28,9 +29,19 @@ class BlockFields:
     strain: np.ndarray | None = None  # trusses
 
 
+#: the last element_fields call, (weak reference to the model, u, fields): a case's summary,
+#: results.vtu and elements.csv ask for the same state (1.4 s each on the standard foot)
+_last_fields: tuple | None = None
+
+
 def element_fields(model: Model, u: np.ndarray) -> list[BlockFields]:
-    """Cauchy stress, von Mises and log strain per tet; axial force and strain per truss."""
+    """Cauchy stress, von Mises and log strain per tet; axial force and strain per truss (the
+    arrays are shared with the next call at the same state: read them, do not change them)."""
+    global _last_fields
     u3 = np.asarray(u).reshape(-1, 3)
+    last = _last_fields
+    if last is not None and last[0]() is model and np.array_equal(last[1], u3):
+        return last[2]
     out = []
     for b in model.solid_blocks:
         dN, _ = tet_gradients(model.nodes[b.elements])
@@ -43,6 +54,7 @@ def element_fields(model: Model, u: np.ndarray) -> list[BlockFields]:
         L = np.linalg.norm(b.chord(model.nodes + u3), axis=1)
         N, _ = b.material.axial_force(L, L0, b.area)
         out.append(BlockFields(b.name, b.labels, force=N, strain=(L - L0) / L0))
+    _last_fields = (weakref.ref(model), u3.copy(), out)
     return out
 
 
@@ -213,15 +225,17 @@ def result_prefix(converged: bool) -> str:
 
 
 def write_results(model: Model, solution, out_dir: str | Path, extra: dict | None = None,
-                  extra_cell_data: dict[str, dict[str, np.ndarray]] | None = None, field_data: dict[str, float] | None = None) -> Path:
+                  extra_cell_data: dict[str, dict[str, np.ndarray]] | None = None, field_data: dict[str, float] | None = None,
+                  extra_point_data: dict[str, np.ndarray] | None = None) -> Path:
     """Write a results folder. A non-converged solution writes the last converged state under
     names that cannot be mistaken for a finished result (``INCOMPLETE_*``) and ``summary.json``
-    with ``converged: false``."""
+    with ``converged: false``. ``extra_point_data`` goes into results.vtu with U and RF (the
+    contact fields: footfe.results.contact.point_fields)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     prefix = result_prefix(solution.converged)
-    write_vtu(model, solution.u, solution.reactions, out / f"{prefix}results.vtu", extra_cell_data=extra_cell_data,
-              field_data=field_data)
+    write_vtu(model, solution.u, solution.reactions, out / f"{prefix}results.vtu", extra_point_data=extra_point_data,
+              extra_cell_data=extra_cell_data, field_data=field_data)
     write_nodal_csv(model, solution.u, solution.reactions, out / f"{prefix}nodal.csv")
     write_elements_csv(model, solution.u, out / f"{prefix}elements.csv")
     summary = solution_summary(solution)
