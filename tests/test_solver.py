@@ -1057,3 +1057,33 @@ def test_a_lurch_along_a_soft_mode_is_limited_to_max_correction_and_converges():
     assert limited.converged
     assert limited.u[1, 0] == pytest.approx(u_exact, rel=1e-6)
     assert limited.steps[0].iterations <= 8
+
+
+def test_the_forcing_term_is_loose_far_from_the_solution_and_tight_near_it(monkeypatch):
+    """Eisenstat & Walker's forcing term (SolverOptions.linear_rtol_max): an increment's first
+    linear solve stops at linear_rtol_max of its right-hand side, later ones at 0.9 (||R_k|| /
+    ||R_k-1||)^2, never under linear_rtol; the hyperelastic cube ends where exact solves take it."""
+    import footfe.solver.linalg as linalg
+
+    asked = []
+    solve_lin = linalg.LinearSolver.solve
+
+    def spy(self, K, b, symmetric=True, rtol=linalg.REFINE_TOL):
+        asked.append((float(np.linalg.norm(b)), rtol))
+        return solve_lin(self, K, b, symmetric, rtol)
+
+    nodes, tets, _ = _cube(plantar_tissue(), cells=2)
+    z0, z1 = faces(nodes, 2, 0.0), faces(nodes, 2, 1.0)
+    st = Step("s", Boundary.fixed(np.repeat(z0, 3), np.tile([0, 1, 2], len(z0))),
+              NodalLoads(3 * z1 + 2, np.full(len(z1), -2e-3)), Incrementation(1.0, 1.0, 0.5, 1.0))
+    model = Model(nodes, [SolidBlock("c", tets, plantar_tissue())], steps=[st])
+    tight = dict(residual_tol=1e-9, displacement_tol=1e-9)
+    exact = solve(model, SolverOptions(**tight, linear_rtol_max=None, precision="double"))
+    monkeypatch.setattr(linalg.LinearSolver, "solve", spy)
+    sol = solve(model, SolverOptions(**tight, linear_rtol=1e-4, linear_rtol_max=1e-2))
+    assert exact.converged and sol.converged and len(asked) >= 3
+    assert asked[0][1] == 1e-2
+    for (r0, _), (r1, eta) in zip(asked, asked[1:]):
+        assert eta == pytest.approx(min(max(0.9 * (r1 / r0) ** 2, 1e-4), 1e-2), rel=1e-12)
+    assert asked[-1][1] == 1e-4
+    np.testing.assert_allclose(sol.u, exact.u, rtol=0, atol=1e-8 * np.abs(exact.u).max())

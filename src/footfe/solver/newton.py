@@ -152,6 +152,12 @@ class SolverOptions:
     # solve (some 14 iterations of a single-precision back-substitution and a product with K);
     # coarse, one mesh: CG 5.3 s against 8.3 s a case, the same 63 iterations (session 28)
     linear_rtol: float = 1e-4
+    # where set, the forcing term follows Eisenstat & Walker's choice 2 (1996): 0.9 (||R_k|| /
+    # ||R_k-1||)^2 between linear_rtol and this, and this at an increment's first iteration: the
+    # iterations far from the solution are not solved more exactly than their step can use.
+    # Coarse push-off, one mesh: CG 1.8 s against 5.2 s, 68 iterations against 69, the peaks within
+    # 0.7 kPa (session 37). None: linear_rtol throughout
+    linear_rtol_max: float | None = 1e-2
     n_threads: int | None = None
     check_constraints: bool = True
     # ABAQUS's *STATIC, STABILIZE, for the first increment only: a spring of stiffness
@@ -489,6 +495,22 @@ class _Partition:
             if hit.any():
                 out += np.bincount(col[hit], weights=E.data[hit] * wr[hit], minlength=self.nf)
         return out
+
+
+def _forcing_term(opt: SolverOptions, r: float, r_last: float | None) -> float:
+    """The relative residual the next linear solve stops at (SolverOptions.linear_rtol_max).
+
+    >>> opt = SolverOptions(linear_rtol=1e-4, linear_rtol_max=1e-2)
+    >>> _forcing_term(opt, 50.0, None), _forcing_term(opt, 1.0, 100.0), _forcing_term(opt, 1e-3, 1.0)
+    (0.01, 0.0001, 0.0001)
+    >>> round(_forcing_term(opt, 5.0, 100.0), 6)
+    0.00225
+    """
+    if opt.linear_rtol_max is None:
+        return opt.linear_rtol
+    if r_last is None or r_last <= 0.0:
+        return opt.linear_rtol_max
+    return float(min(max(0.9 * (r / r_last) ** 2, opt.linear_rtol), opt.linear_rtol_max))
 
 
 def _step_options(options: SolverOptions, step: Step) -> SolverOptions:
@@ -956,14 +978,17 @@ def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt,
     refusals = 0
     updates: list[tuple[np.ndarray, np.ndarray, float]] = []  # BFGS pairs (du, dR, 1 / du.dR) since the kernel
     reform = fresh = False
+    r_last = None
     for it in range(1, opt.max_iterations + 1):
         rec.iterations = it
+        r_now = float(np.linalg.norm(rhs))
+        eta, r_last = _forcing_term(opt, r_now, r_last), r_now
         try:
             if reform:
                 f_int, K = system(u, tangent=True)
                 updates.clear()
             fresh = it == 1 or reform or not qn  # this iteration's direction comes from a new tangent
-            delta = (lin.solve(part.K_ff(K), rhs, symmetric=K[2], rtol=opt.linear_rtol) if fresh
+            delta = (lin.solve(part.K_ff(K), rhs, symmetric=K[2], rtol=eta) if fresh
                      else _bfgs_direction(lin, updates, rhs))
         except LinearSolverError as exc:
             rec.reason = str(exc)
