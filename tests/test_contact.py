@@ -703,9 +703,7 @@ def test_an_update_refusing_a_converged_iterate_is_solved_in_the_next_iteration(
 
     law = ElasticFoundation(1.01, thickness=0.5, stop_stiffness=100.0, augmented=True, penetration_tol=0.01)
     m = joint_model(gap0=0.5, gap1=0.5, force=30.0, law=law)
-    # (every solve to the fixed forcing term: the adaptive one solves the iteration after an update,
-    # whose residual rose, to 1e-2 only, and the next residual is 1.5e-9 N instead of 1e-12)
-    sol, (st,) = solve_with_state(m, SolverOptions(residual_tol=1e-6, displacement_tol=1e-6, linear_rtol_max=None))
+    sol, (st,) = solve_with_state(m, SolverOptions(residual_tol=1e-6, displacement_tol=1e-6))
     assert sol.converged
     updated = [h for h in sol.history if h.converged and h.iterations > 3]
     assert len(updated) >= 5

@@ -209,6 +209,11 @@ class SolverConfig(_Strict):
         "iteration on); null: 9, for both. Coarse "
         "baseline on one mesh (session 21): 76 iterations instead of 91 (solve and results 106 s instead of "
         "132 s), the same TMF within 0.2 N and the same peak pressures to 0.1 kPa; 2 instead of 4: 75"))
+    linear_rtol_max: float | None = Field(1e-2, gt=0, lt=1, description=(
+        "the loosest relative residual a linear solve stops at (Eisenstat & Walker's forcing term: this at "
+        "an increment's first iteration, then 0.9 (||R_k|| / ||R_k-1||)^2, never under 1e-4; with the line "
+        "search only). Coarse baseline on one mesh (session 37): CG 1.8 s instead of 5.2 s, 68 iterations "
+        "instead of 69, the peaks within 0.7 kPa; standard: CG 39 s instead of 80 s; null: 1e-4 throughout"))
     stall_step: float | None = Field(0.1, gt=0, lt=1, description=(
         "an iteration whose line search cut the correction to at most this fraction without halving the "
         "largest residual has stalled (a skin point on a kink of the contact energy): there ABAQUS's slow "

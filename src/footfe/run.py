@@ -333,6 +333,7 @@ def solver_options(cfg: Config):
     c = cfg.solver
     return SolverOptions(residual_tol=c.residual_tol, displacement_tol=c.displacement_tol,
                          force_norm_tol=c.force_norm_tol, force_norm_after=c.force_norm_after, force_norm_before_update=0 if c.force_norm_after is not None else None, max_iterations=c.max_iterations,
+                         linear_rtol_max=c.linear_rtol_max,
                          status_refusals=c.status_refusals, stall_step=c.stall_step,
                          divergence_checks=c.divergence_checks, easy_iterations=c.easy_iterations, growth=c.growth, growth_after=c.growth_after,
                          max_correction=c.max_correction,

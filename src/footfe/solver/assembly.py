@@ -9,7 +9,8 @@ A 2-node truss of axial force N(L) along the current unit vector n has
     f_b = -f_a = N n,   K_bb = dN/dL n n^T + N / L (I - n n^T).
 
 Elements are processed in cache-sized chunks on a thread pool (NumPy releases the GIL in its
-kernels); the CSR sparsity pattern and the scatter map are computed once per model.
+kernels); the CSR sparsity pattern and the scatter map are computed once per model, when a
+tangent is first asked for.
 """
 
 from __future__ import annotations
@@ -117,10 +118,31 @@ class Assembler:
             dofs = (3 * b.elements[:, :, None] + np.arange(3)).reshape(len(b.elements), -1)
             self.trusses.append((b.name, TrussData(b.elements, dofs, L0, b.area, b.material,
                                                    np.ascontiguousarray(b.signed_weights))))
-        self._build_pattern()
+        # the CSR pattern is built when a tangent (or the pattern itself) is first asked for: a
+        # residual alone needs none (the ankle moment split assembles each block's forces apart:
+        # five patterns of the standard foot built for nothing, seconds each)
+        self._indptr = None
         self._last = None  # (u, K or None, energy or None, force_scale, f) of the last evaluation
 
     # ------------------------------------------------------------------ pattern
+    @property
+    def indptr(self) -> np.ndarray:
+        if self._indptr is None:
+            self._build_pattern()
+        return self._indptr
+
+    @property
+    def indices(self) -> np.ndarray:
+        if self._indptr is None:
+            self._build_pattern()
+        return self._indices
+
+    @property
+    def nnz(self) -> int:
+        if self._indptr is None:
+            self._build_pattern()
+        return self._nnz
+
     def _build_pattern(self) -> None:
         """CSR pattern of all element couplings; each element entry gets its position in ``data``.
 
@@ -145,14 +167,14 @@ class Assembler:
         rank = np.arange(len(pairs)) - first[pa]
         # CSR arrays: row 3a+i holds, for each neighbour b in order, columns 3b, 3b+1, 3b+2
         row_len = np.repeat(3 * deg, 3)
-        self.indptr = np.zeros(self.n_dof + 1, np.int64)
-        np.cumsum(row_len, out=self.indptr[1:])
-        self.nnz = int(self.indptr[-1])
-        idx_t = np.int64 if self.nnz > 2**31 - 1 else np.int32
-        self.indices = np.empty(self.nnz, np.int32)
+        indptr = np.zeros(self.n_dof + 1, np.int64)
+        np.cumsum(row_len, out=indptr[1:])
+        self._nnz = nnz = int(indptr[-1])
+        idx_t = np.int64 if nnz > 2**31 - 1 else np.int32
+        self._indices = np.empty(nnz, np.int32)
         for i in range(3):
             for k in range(3):
-                self.indices[9 * first[pa] + 3 * i * deg[pa] + 3 * rank + k] = 3 * pb + k
+                self._indices[9 * first[pa] + 3 * i * deg[pa] + 3 * rank + k] = 3 * pb + k
         start = 0
         for d in blocks:
             k = d.elements.shape[1]
@@ -166,6 +188,7 @@ class Assembler:
             base = (9 * first[a] + 3 * rank[p]).astype(idx_t)  # (m, k, 1, k, 1)
             pos = (base + (3 * deg[a]).astype(idx_t) * i) + kk  # (m, k, 3, k, 3) = element entry order
             d.scatter = pos.reshape(-1)
+        self._indptr = indptr  # last: the pattern is complete
 
     def matrix(self, data: np.ndarray) -> sp.csr_matrix:
         return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.n_dof, self.n_dof))

@@ -152,12 +152,16 @@ class SolverOptions:
     # solve (some 14 iterations of a single-precision back-substitution and a product with K);
     # coarse, one mesh: CG 5.3 s against 8.3 s a case, the same 63 iterations (session 28)
     linear_rtol: float = 1e-4
-    # where set, the forcing term follows Eisenstat & Walker's choice 2 (1996): 0.9 (||R_k|| /
-    # ||R_k-1||)^2 between linear_rtol and this, and this at an increment's first iteration: the
-    # iterations far from the solution are not solved more exactly than their step can use.
-    # Coarse push-off, one mesh: CG 1.8 s against 5.2 s, 68 iterations against 69, the peaks within
-    # 0.7 kPa (session 37). None: linear_rtol throughout
-    linear_rtol_max: float | None = 1e-2
+    # where set, and with the line search on, the forcing term follows Eisenstat & Walker's choice
+    # 2 (1996): 0.9 (||R_k|| / ||R_k-1||)^2 between linear_rtol and this, and this at an increment's
+    # first iteration: the iterations far from the solution are not solved more exactly than their
+    # step can use. Coarse push-off, one mesh: CG 1.8 s against 5.2 s, 68 iterations against 69,
+    # the peaks within 0.7 kPa (session 37; footfe run's default, config solver.linear_rtol_max).
+    # Without the line search a full step is taken along the inexact direction, whose error in a
+    # soft mode is not small, so there linear_rtol holds throughout. Not the default here: the
+    # tilting lever's straight-line reference (tests/test_rigid.py: no line search, then damped
+    # increments after a cutback) ran out of its 100 increments with 1e-2, where exact solves take 80
+    linear_rtol_max: float | None = None
     n_threads: int | None = None
     check_constraints: bool = True
     # ABAQUS's *STATIC, STABILIZE, for the first increment only: a spring of stiffness
@@ -505,8 +509,10 @@ def _forcing_term(opt: SolverOptions, r: float, r_last: float | None) -> float:
     (0.01, 0.0001, 0.0001)
     >>> round(_forcing_term(opt, 5.0, 100.0), 6)
     0.00225
+    >>> _forcing_term(SolverOptions(linear_rtol=1e-4, linear_rtol_max=1e-2, line_search=False), 50.0, None)
+    0.0001
     """
-    if opt.linear_rtol_max is None:
+    if opt.linear_rtol_max is None or not opt.line_search:
         return opt.linear_rtol
     if r_last is None or r_last <= 0.0:
         return opt.linear_rtol_max
