@@ -389,6 +389,7 @@ def _update_multipliers(fm, solver, tmf, muscle_scale, augment, n, log, progress
     w, done, retried = 1.0, 0, False
     forced_from = None  # the overlap excess before the last converged update the overlap alone asked for
     forced_before = None  # and (state, TMF) before it
+    before = None  # (state, TMF) before this update, taken at its first attempt
     while True:
         contact = max(c.max_excess() for c in augment)
         overlap = overlap_excess(solver.u) if overlap_excess is not None and contact <= 1.0 else 0.0
@@ -424,7 +425,11 @@ def _update_multipliers(fm, solver, tmf, muscle_scale, augment, n, log, progress
             # what asks for this update: the contact points' own penetration, or the overlap alone
             log(f"augmentation {done + 1}: the worst joint penetration is {contact:.2f} x its tolerance"
                 + (f", the bones' overlap {overlap:.2f} x (the overlap alone asks for it)" if contact <= 1.0 else ""))
-        before = (solver.saved_state(), tmf) if contact <= 1.0 else None
+        if not retried:
+            # at the converged state: after a failed attempt the contacts have begun that
+            # increment (its lagged multipliers taken up, its facets renewed), and a state saved
+            # there and restored was 228 N out of balance (the coarse toe-flexors-off case, session 37)
+            before = (solver.saved_state(), tmf) if contact <= 1.0 else None
         if done:
             # an update at the state the last one converged to: that step renewed the facets, so
             # this one keeps them and starts in its equilibrium. Renewed again, points at facet

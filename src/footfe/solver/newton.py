@@ -627,7 +627,9 @@ class NewtonSolver:
         """A converged state to come back to (:meth:`restore_state`): the displacements ``u``
         (default the solver's; a step monitor passes the increment's) and the contributions'
         history there (contact anchors, status, facets, multipliers). Call it at the converged
-        increment it describes: the history is the contributions' current one."""
+        increment it describes: the history is the contributions' current one (after a failed
+        increment the solver is back at the last converged u, but its contacts have begun the
+        failed one: their facets renewed, a lagged update taken up)."""
         return {"u": np.array(self.u if u is None else u, float), **self.contribution_history()}
 
     def restore_state(self, saved: dict[str, np.ndarray], f_prev: np.ndarray, keep_facets: bool = False) -> None:
