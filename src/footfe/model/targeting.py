@@ -408,10 +408,7 @@ def _update_multipliers(fm, solver, tmf, muscle_scale, augment, n, log, progress
             # metatarsal 5, 0.56 mm from its articular surface. One that raised the overlap is
             # undone (the standard push-off, session 35: 1.51 -> 1.97 x, talonavicular 0.30 mm)
             if overlap > forced_from:
-                state, tmf = forced_before
-                solver.restore_state(state, fm.loads(tmf, muscle_scale).vector(fm.model.n_dof), keep_facets=True)
-                if checkpoint:
-                    checkpoint(solver.u, tmf)
+                tmf = _back_to(fm, solver, forced_before, muscle_scale, checkpoint)
                 return tmf, *_frozen(augment, done - 1, f"the bones' overlap is {forced_from:.2f} x the bone-penetration "
                                      f"tolerance at TMF {tmf:.1f} N: the update it asked for took it to {overlap:.2f} x, so the state "
                                      "before that update is kept; the stop's augmentation does not reach it (it lies where no contact "
@@ -456,10 +453,7 @@ def _update_multipliers(fm, solver, tmf, muscle_scale, augment, n, log, progress
         for c in augment:
             c.force_augment = False
         if converged and before is not None and solver.history[-1].early:
-            state, tmf = before
-            solver.restore_state(state, fm.loads(tmf, muscle_scale).vector(fm.model.n_dof), keep_facets=True)
-            if checkpoint:
-                checkpoint(solver.u, tmf)
+            tmf = _back_to(fm, solver, before, muscle_scale, checkpoint)
             return tmf, *_frozen(augment, done, f"the bones' overlap is {overlap:.2f} x the bone-penetration tolerance at "
                                  f"TMF {tmf:.1f} N: the update it asked for left it at {judged['excess']:.2f} x at its first "
                                  f"iterate within the force criterion (over {OVERLAP_PROGRESS:g} x of it), so the state before "
@@ -476,10 +470,7 @@ def _update_multipliers(fm, solver, tmf, muscle_scale, augment, n, log, progress
             # for it, another forced one, 8 updates in all with the GRF swinging 624-642 N. The
             # state before it is kept (every contact point within its tolerance) and the updates stop
             worst = max(c.max_excess() for c in augment)
-            state, tmf = before
-            solver.restore_state(state, fm.loads(tmf, muscle_scale).vector(fm.model.n_dof), keep_facets=True)
-            if checkpoint:
-                checkpoint(solver.u, tmf)
+            tmf = _back_to(fm, solver, before, muscle_scale, checkpoint)
             return tmf, *_frozen(augment, done, f"the bones' overlap is {overlap:.2f} x the bone-penetration tolerance at TMF "
                                           f"{tmf:.1f} N: the update it asked for took a joint's penetration to {worst:.2f} x "
                                           "its tolerance, so the state before that update is kept and the updates stop")
@@ -514,6 +505,16 @@ def _update_multipliers(fm, solver, tmf, muscle_scale, augment, n, log, progress
                                           f"{tmf:.1f} N did not converge even at 1/8 ({message}); the worst penetration is {worst:.2f} x "
                                           "the tolerance, its multipliers frozen there")
     return tmf, done, None
+
+
+def _back_to(fm, solver, before, muscle_scale, checkpoint) -> float:
+    """Go back to the state ``before`` = (saved state, TMF) an update started from, its facets kept
+    (it is an equilibrium with them), and checkpoint it (a resume starts there). Returns its TMF."""
+    state, tmf = before
+    solver.restore_state(state, fm.loads(tmf, muscle_scale).vector(fm.model.n_dof), keep_facets=True)
+    if checkpoint:
+        checkpoint(solver.u, tmf)
+    return tmf
 
 
 def _frozen(augment, done: int, why: str) -> tuple[int, str]:
