@@ -655,7 +655,8 @@ class NewtonSolver:
 
     def run_step(self, step: Step,
                  monitor: Callable[[float, np.ndarray, np.ndarray], float | StopAsIs | None] | None = None,
-                 control: ReactionControl | None = None, last_early=False) -> StepSummary:
+                 control: ReactionControl | None = None,
+                 last_early: bool | Callable[[np.ndarray, int], bool] = False) -> StepSummary:
         """Solve one step from the current state; on failure the state stays at the last converged increment.
 
         ``monitor(t, reactions, u)`` is called after every converged increment with the step time
