@@ -810,6 +810,57 @@ def test_lagged_multipliers_are_updated_as_an_increment_is_accepted_and_the_next
     assert all("augmented-Lagrangian" not in r.reason for r in recs)
 
 
+def test_an_update_step_makes_its_update_as_it_begins_from_the_accepted_state():
+    """NodeToSurface.update_at_begin: an increment begun from an accepted one at the same load
+    (footfe.model.targeting's multiplier-update steps) makes the update that state asks for as it
+    begins, so its first iteration already solves for it (else that iteration is a Newton step
+    on the accepted state's ~0 residual, refused for the update at its check). The multipliers
+    are the Uzawa update from the accepted state's pressures: on the bone stop the stop's share,
+    the pressure less the layer's E_c (t + h) / t. A retry (the last increment begun did not
+    converge) and the switch off leave them for the first check, as before. Solved, the 0.287 mm
+    the plain stop left is within the 0.01 mm tolerance after one increment of 2 iterations."""
+    from dataclasses import replace
+
+    from footfe.contact.verification import joint_model
+    from footfe.model.model import Incrementation
+    from footfe.solver.newton import NewtonSolver
+
+    law = ElasticFoundation(1.01, thickness=0.5, stop_stiffness=100.0, augmented=False, penetration_tol=0.01)
+    m = joint_model(gap0=0.5, gap1=0.5, force=30.0, law=law)
+    again = replace(m.steps[0], name="again", incrementation=Incrementation(1.0, 1.0, 1.0, 1.0))
+
+    def pressed():
+        recs = []
+        solver = NewtonSolver(m, SolverOptions(residual_tol=1e-6, displacement_tol=1e-6), on_increment=recs.append)
+        (c,) = solver.system.contributions
+        assert solver.run_step(m.steps[0]).converged
+        return solver, c, recs
+
+    solver, c, _ = pressed()
+    closed = c.state.cpress > 0
+    h = -c.state.copen[closed]
+    assert h.max() == pytest.approx((30.0 - 1.01) / (100.0 + 1.01), rel=0.02)  # the plain stop's
+    stop_share = c.state.cpress[closed] - 1.01 * (0.5 + h) / 0.5
+    c.augment = True
+    c.begin_increment(solver.u)  # the switch off: nothing at the begin
+    assert c._n_aug == 0 and np.array_equal(c.lam, c.lam_conv)
+    c.update_at_begin, c._accepted = True, False  # a retry: nothing at its begin either
+    c.begin_increment(solver.u)
+    assert c._n_aug == 0 and np.array_equal(c.lam, c.lam_conv)
+    solver, c, recs = pressed()
+    c.augment = c.update_at_begin = True
+    c.begin_increment(solver.u)
+    assert c._n_aug == 1 and np.allclose(c.lam[closed], stop_share, rtol=1e-6) and np.all(c.lam[~closed] == 0)
+    solver, c, recs = pressed()
+    c.augment = c.update_at_begin = True
+    n = len(recs)
+    assert solver.run_step(again).converged
+    (rec,) = recs[n:]
+    assert rec.iterations <= 2 and rec.residuals[0] > 1e-3, (rec.iterations, rec.residuals)
+    pen1 = float(np.max(-c.state.copen[np.isfinite(c.state.copen)]))
+    assert pen1 <= 0.01 and c.state.total_normal == pytest.approx(30.0, rel=1e-6)
+
+
 def test_augmented_stop_needs_a_stop():
     with pytest.raises(ModelError, match="stop_stiffness"):
         ElasticFoundation(1.01, augmented=True)
@@ -837,8 +888,8 @@ def test_two_pass_augmentation_switches_reach_both_passes():
     m = joint_model(law=ElasticFoundation(1.01, stop_stiffness=100.0))
     two = TwoPass(m, dataclasses.replace(m.contact_pairs[0], two_pass=True))
     assert not two.augment and two.relaxation == 1.0
-    two.augment, two.force_augment, two.relaxation = True, True, 0.25
-    assert all(c.augment and c.force_augment and c.relaxation == 0.25 for c in two.passes)
+    two.augment, two.force_augment, two.relaxation, two.update_at_begin = True, True, 0.25, True
+    assert all(c.augment and c.force_augment and c.relaxation == 0.25 and c.update_at_begin for c in two.passes)
 
 
 def test_sliding_points_the_full_newton_step_turned_back_get_the_stick_tangent():

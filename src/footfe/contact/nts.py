@@ -506,6 +506,11 @@ class NodeToSurface:
         #: set by a caller whose steps keep the load (footfe.model.targeting._settle): a retry then
         #: starts from the converged increment's facets instead of renewing them
         self.hold_on_retry = False
+        #: an increment begun from an accepted one at the same load (a caller's multiplier-update
+        #: step) makes the update that state asks for as it begins, not at its first iterate's
+        #: check: that iterate, a Newton step on the accepted state's tiny residual, would
+        #: only find the update still to make (the standard push-off's forced update: 8 s)
+        self.update_at_begin = False
         self._small_conv, self._off_conv = self.small, self.off
         self._start_tri, self._start_bary = self.anchor_tri.copy(), self.anchor_bary.copy()
         self._status_check = self.status_conv.copy()
@@ -741,6 +746,7 @@ class NodeToSurface:
         converged one's load and state (a step's last increment iterated on to tighter criteria)
         keeps its facets, so it starts in that equilibrium."""
         self._full_step = None
+        after_accepted = self._accepted
         if self.small is not None and self.pair.renew_each_increment:
             if not self._accepted and self.hold_on_retry:
                 # a retry at an unchanged load (the push-off's multiplier updates) starts again from
@@ -767,6 +773,10 @@ class NodeToSurface:
             self.lam_conv, self._lam_pending = self._lam_pending, None
         self.lam = self.lam_conv.copy()
         self._n_aug = 0
+        if self.update_at_begin and after_accepted and self.augment and self._last is not None:
+            # (the last evaluation is the accepted state's, from accept_increment: a restored
+            # state has none, and then the first iterate's check makes the update as before)
+            self._uzawa_update(self._last)
         self._status_check = self.status_conv.copy()
         if self.friction is not None:
             x = self.model.nodes + np.asarray(u_conv).reshape(-1, 3)
@@ -1093,6 +1103,7 @@ class TwoPass:
     relaxation = _on_both_passes("relaxation")
     lagged_augment = _on_both_passes("lagged_augment")
     hold_on_retry = _on_both_passes("hold_on_retry")
+    update_at_begin = _on_both_passes("update_at_begin")
 
     def max_excess(self) -> float:
         return max(c.max_excess() for c in self.passes)

@@ -83,7 +83,7 @@ def find_tmf(fm, solver: NewtonSolver, target: float, rel_tol: float = 0.01, mus
     converged increment). ``max_increment``: the largest increment, N of TMF (None: the step's own
     maximum).
 
-    ``augment``: contact contributions (``augment``, ``force_augment`` and ``relaxation``
+    ``augment``: contact contributions (``augment``, ``force_augment``, ``update_at_begin`` and ``relaxation``
     switches, ``max_excess()``) whose penetration is driven under their law's tolerance at the
     landed state: their augmented-Lagrangian updates are switched on there, and one-increment
     controlled steps (up to ``max_updates``, one update each, the GRF held at the target) settle
@@ -417,7 +417,7 @@ def _update_multipliers(fm, solver, tmf, muscle_scale, augment, n, log, progress
                                           f"{tmf:.1f} N ({forced_from:.2f} x before the last update): the stop's augmentation "
                                           "does not reach it (it lies where no contact point of the joint is), so the updates stop there")
         for c in augment:
-            c.relaxation, c.force_augment = w, contact <= 1.0
+            c.relaxation, c.force_augment, c.update_at_begin = w, contact <= 1.0, True
         if log:
             # what asks for this update: the contact points' own penetration, or the overlap alone
             log(f"augmentation {done + 1}: the worst joint penetration is {contact:.2f} x its tolerance"
@@ -451,7 +451,7 @@ def _update_multipliers(fm, solver, tmf, muscle_scale, augment, n, log, progress
                                                   None, None, one_increment=True,
                                                   judge=judge if before is not None and overlap_excess is not None else None)
         for c in augment:
-            c.force_augment = False
+            c.force_augment = c.update_at_begin = False
         if converged and before is not None and solver.history[-1].early:
             tmf = _back_to(fm, solver, before, muscle_scale, checkpoint)
             return tmf, *_frozen(augment, done, f"the bones' overlap is {overlap:.2f} x the bone-penetration tolerance at "
