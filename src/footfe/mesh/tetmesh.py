@@ -60,6 +60,12 @@ class MeshPreset:
     min_facet_angle: float = 25.0
     radius_edge: float = 3.0
     exude: bool = True
+    #: CGAL's sliver exudation stops once every tet's smallest dihedral angle is above this (deg;
+    #: 0: it works on every tet while it can improve one). The standard phantom: CGAL 14.8 s with
+    #: 20 deg against 50.2 s unbounded, the final mesh's worst angles alike (min 3.72 deg both, 21
+    #: tets under 5 deg both, 3318 against 3237 under 10 deg, 405,335 tets against 403,566); 10
+    #: deg 12.3 s, 4413 under 10 deg; no exudation 10.8 s, min 2.85 deg, 85 under 5 deg
+    exude_bound: float = 0.0
     perturb: bool = True
     joint_void: float = 2.0
     #: the label volume is resampled this many times finer, each label's indicator blurred by
@@ -79,7 +85,7 @@ PRESETS: dict[str, MeshPreset] = {
                          min_facet_angle=20.0, plantar=7.0, pad=4.0),
     # sizes chosen for the thesis's counts (about 160k bone + 240k soft-tissue tets) on the phantom
     "standard": MeshPreset("standard", bone=2.2, soft=3.2, achilles=3.6, facet_size=1.85,
-                           facet_distance=0.21, plantar=2.2, pad=2.0),
+                           facet_distance=0.21, plantar=2.2, pad=2.0, exude_bound=20.0),
 }
 
 
@@ -361,15 +367,22 @@ def _cgal_mesh(vol: np.ndarray, spacing, preset: MeshPreset, seed: int = 0):
             continue
         sizes[lab] = (preset.bone if L.is_bone(lab) else preset.achilles if lab == L.ACHILLES else
                       (preset.plantar or preset.soft) if lab == PLANTAR_FOREFOOT else preset.soft)
+    import meshio
+    from _pygalmesh import _generate_from_inr_with_subdomain_sizing
+
     with tempfile.TemporaryDirectory() as td:
-        log = os.path.join(td, "cgal.log")
+        log, inr, out = (os.path.join(td, f) for f in ("cgal.log", "volume.inr", "mesh.mesh"))
+        pygalmesh.save_inr(vol, tuple(float(v) for v in spacing), inr)
         with _quiet_fd(log):
-            m = pygalmesh.generate_from_array(
-                vol, tuple(float(v) for v in spacing), lloyd=False, odt=False, perturb=preset.perturb,
-                exude=preset.exude, max_radius_surface_delaunay_ball=preset.facet_size,
+            # pygalmesh's own wrappers (0.10.7) drop the exudation's bound where each subdomain
+            # has its own size (and shift ``seed`` into it): its binding takes both
+            _generate_from_inr_with_subdomain_sizing(
+                inr, out, 0.0, [float(v) for v in sizes.values()], list(sizes), lloyd=False, odt=False,
+                perturb=preset.perturb, exude=preset.exude, max_radius_surface_delaunay_ball=preset.facet_size,
                 max_facet_distance=preset.facet_distance, min_facet_angle=preset.min_facet_angle,
-                max_circumradius_edge_ratio=preset.radius_edge, max_cell_circumradius=sizes,
-                verbose=False, seed=seed)
+                max_circumradius_edge_ratio=preset.radius_edge, exude_time_limit=0.0,
+                exude_sliver_bound=float(preset.exude_bound), verbose=False, seed=seed)
+        m = meshio.read(out)
     tets = m.get_cells_type("tetra").astype(np.int64)
     ref = np.asarray(m.cell_data_dict["medit:ref"]["tetra"]).astype(np.int64)
     return np.asarray(m.points, float), tets, ref
