@@ -64,7 +64,9 @@ class MeshPreset:
     #: 0: it works on every tet while it can improve one). The standard phantom: CGAL 14.8 s with
     #: 20 deg against 50.2 s unbounded, the final mesh's worst angles alike (min 3.72 deg both, 21
     #: tets under 5 deg both, 3318 against 3237 under 10 deg, 405,335 tets against 403,566); 10
-    #: deg 12.3 s, 4413 under 10 deg; no exudation 10.8 s, min 2.85 deg, 85 under 5 deg
+    #: deg 12.3 s, 4413 under 10 deg; no exudation 10.8 s, min 2.85 deg, 85 under 5 deg. Not the
+    #: standard default: the push-off on the 20-deg mesh took 133 Newton iterations (an increment
+    #: failed at MTH 5 and was cut back) and 20 min 12 s, where the unbounded mesh took 91-99
     exude_bound: float = 0.0
     perturb: bool = True
     joint_void: float = 2.0
@@ -85,7 +87,7 @@ PRESETS: dict[str, MeshPreset] = {
                          min_facet_angle=20.0, plantar=7.0, pad=4.0),
     # sizes chosen for the thesis's counts (about 160k bone + 240k soft-tissue tets) on the phantom
     "standard": MeshPreset("standard", bone=2.2, soft=3.2, achilles=3.6, facet_size=1.85,
-                           facet_distance=0.21, plantar=2.2, pad=2.0, exude_bound=20.0),
+                           facet_distance=0.21, plantar=2.2, pad=2.0),
 }
 
 
