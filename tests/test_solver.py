@@ -753,6 +753,31 @@ def test_mixed_precision_cholesky_is_refined_to_its_tolerance_or_falls_back_to_d
     assert len([k for k in ls._pardiso if k[0] == -2]) == 1  # one symmetric factor kept at a time
 
 
+def test_pardiso_solves_are_bit_for_bit_reproducible():
+    """footfe.solver.linalg sets MKL's conditional numerical reproducibility (MKL_CBWR=AUTO unless
+    the user set it) before MKL loads: fresh factorisations of one 52,728-DOF tangent-like matrix
+    give the same bits in double and mixed precision. Without it PARDISO's threads changed the
+    last bits from call to call (measured on this matrix: 2 of 2 runs of three solves differed),
+    and with them a push-off's contact path (the coarse baseline: 71 or 72 iterations)."""
+    import os
+
+    import scipy.sparse as sp
+
+    from footfe.verification.box import box_tets
+
+    linalg = _pardiso_or_skip()
+    assert os.environ.get("MKL_CBWR")
+    nodes, tets = box_tets((1.0, 1.0, 1.0), (25, 25, 25))
+    n = len(nodes)
+    i, j = np.repeat(tets, 4, axis=1).ravel(), np.tile(tets, (1, 4)).ravel()
+    G = sp.coo_matrix((np.where(i == j, 4.0, -1.0), (i, j)), shape=(n, n)).tocsr()  # each tet's graph Laplacian
+    K = (sp.kron(G, np.array([[2.0, 0.5, 0.1], [0.5, 2.0, 0.3], [0.1, 0.3, 2.0]])) + 1e-3 * sp.eye(3 * n)).tocsc()
+    b = np.random.default_rng(0).standard_normal(3 * n)
+    for precision in ("double", "mixed"):
+        xs = [linalg.LinearSolver("pardiso", precision=precision).solve(K, b) for _ in range(3)]
+        assert all(np.array_equal(xs[0], x) for x in xs[1:]), precision
+
+
 def test_mixed_precision_factor_keeps_its_analysis_while_the_pattern_only_grows_a_little():
     """A tangent whose pattern grew by a few couplings (contact points reaching new facets) is
     factorised on the analysed pattern, the new entries lumped onto their diagonals, and solved to

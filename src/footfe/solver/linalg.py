@@ -53,6 +53,13 @@ def _point_pypardiso_at_mkl() -> None:
         found = sorted(glob.glob(os.path.join(sys.prefix, "lib", "libmkl_rt.so*")))
         if found:
             os.environ["PYPARDISO_MKL_RT"] = found[0]
+    # MKL's conditional numerical reproducibility, read as MKL loads: without it PARDISO's
+    # threads make the same factorisation differ in its last bits from one call to the next
+    # (a standard tangent's solutions by up to 1e-5 in single precision, 2e-12 in double), and a
+    # push-off's contact path with it (the coarse baseline on one mesh: 71 or 72 iterations, TMF
+    # 4107.3 or 4104.7 N). AUTO keeps the processor's own code path: the factorisation took as
+    # long (3.58 s against 3.72 s on a standard tangent). A value the user set is left alone
+    os.environ.setdefault("MKL_CBWR", "AUTO")
 
 
 try:  # MKL's wheels exist for x86-64 only (pyproject.toml)
