@@ -264,3 +264,21 @@ def test_tets_hinged_on_an_edge_are_removed_or_given_to_the_tissue_that_holds_th
     assert (m.tet_label == L.SOFT_TISSUE).sum() == 2  # the tissue tet and the one it holds
     assert np.all(tet_volumes(m.nodes, m.tets) > 0)
     assert not np.isin(np.arange(len(m.nodes)), m.tets.ravel(), invert=True).any()  # no unused node
+
+
+@pytest.mark.parametrize("dtype", [np.int32, np.int64])
+def test_unique_rows_is_numpys_unique_over_rows(dtype):
+    """footfe.mesh.surfaces.unique_rows (one int64 key per row) returns what np.unique(axis=0)
+    does: rows, first indices, inverse and counts, also where the columns' ranges are too wide
+    for one key (NumPy's own then)."""
+    from footfe.mesh.surfaces import unique_rows
+
+    rng = np.random.default_rng(3)
+    for shape, hi in (((4000, 2), 300), ((6000, 3), 40), ((500, 2), 4), ((300, 3), 2**31 - 1)):
+        a = rng.integers(0, hi, shape).astype(dtype)
+        for kw in ({}, {"return_index": True}, {"return_inverse": True}, {"return_counts": True},
+                   {"return_index": True, "return_inverse": True, "return_counts": True}):
+            got, ref = unique_rows(a, **kw), np.unique(a, axis=0, **kw)
+            got, ref = (got if isinstance(got, tuple) else (got,)), (ref if isinstance(ref, tuple) else (ref,))
+            assert len(got) == len(ref) and got[0].dtype == a.dtype
+            assert all(np.array_equal(np.ravel(g), np.ravel(r)) for g, r in zip(got, ref)), (shape, kw)

@@ -30,7 +30,7 @@ from scipy import ndimage, sparse
 
 from footfe.geometry import labels as L
 from footfe.mesh.quality import tet_quality
-from footfe.mesh.surfaces import face_table
+from footfe.mesh.surfaces import face_table, unique_rows
 
 
 def _adjacency(edges: np.ndarray, n: int) -> sparse.csr_matrix:
@@ -57,14 +57,14 @@ def smooth_surfaces(mesh, iterations: int = 15, lam: float = 0.5, mu: float = -0
     tri, olab, nlab = tri[bnd], olab[bnd], nlab[bnd]
     # one copy per interface face
     key = np.sort(tri, axis=1)
-    _, first = np.unique(key, axis=0, return_index=True)
+    _, first = unique_rows(key, return_index=True)
     tri, olab, nlab = tri[first], olab[first], nlab[first]
     z_top = nodes[:, 2].max()
     on_cut = (nodes[tri][:, :, 2] > z_top - cut_tol).all(axis=1)
     pa, pb = np.minimum(olab, nlab), np.maximum(olab, nlab)
     patch = (pa.astype(np.int64) * 256 + pb) * 2 + on_cut
     # nodes -> number of distinct patches
-    np_pairs = np.unique(np.stack([tri.ravel(), np.repeat(patch, 3)], 1), axis=0)
+    np_pairs = unique_rows(np.stack([tri.ravel(), np.repeat(patch, 3)], 1))
     n_patch = np.bincount(np_pairs[:, 0], minlength=n)
     on_surface = n_patch > 0
     cut_nodes = np.zeros(n, bool)
@@ -140,7 +140,7 @@ def smooth_surfaces(mesh, iterations: int = 15, lam: float = 0.5, mu: float = -0
     disp *= np.minimum(1.0, max_move / np.maximum(ln, 1e-12))      # terraces are ~half a voxel high
     # extend into the volume (interior nodes only), surface displacements held
     tedges = tets[:, [[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]]].reshape(-1, 2)
-    Av = _adjacency(np.unique(np.sort(tedges, axis=1), axis=0), n)
+    Av = _adjacency(unique_rows(np.sort(tedges, axis=1)), n)
     dv = np.asarray(Av.sum(axis=1)).ravel()
     Pv = sparse.diags(1.0 / np.maximum(dv, 1)) @ Av
     interior = ~on_surface
@@ -240,7 +240,7 @@ def improve_slivers(mesh, threshold: float = 5.0, rounds: int = 4) -> dict:
     on_surface = np.zeros(n, bool)
     iface = (nb < 0) | (lab[owner] != lab[np.maximum(nb, 0)])
     on_surface[tri[iface].ravel()] = True
-    tedges = np.unique(np.sort(tets[:, [[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]]].reshape(-1, 2), axis=1), axis=0)
+    tedges = unique_rows(np.sort(tets[:, [[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]]].reshape(-1, 2), axis=1))
     A = _adjacency(tedges, n)
     deg = np.asarray(A.sum(axis=1)).ravel()
     P = sparse.diags(1.0 / np.maximum(deg, 1)) @ A
@@ -362,7 +362,7 @@ def collapse_surface_slivers(mesh, threshold: float = 2.0, min_radius_ratio: flo
                 trial[change] = new
                 keep = alive & ~both
                 key = np.sort(trial[keep][:, [[0, 1, 2], [0, 1, 3], [0, 2, 3], [1, 2, 3]]].reshape(-1, 3), axis=1)
-                if np.unique(key, axis=0, return_counts=True)[1].max() > 2:
+                if unique_rows(key, return_counts=True)[1].max() > 2:
                     continue
                 tets, alive = trial, keep
                 for k in ("min_dihedral_deg", "radius_ratio", "volume"):

@@ -26,6 +26,39 @@ from footfe.geometry import labels as L
 TET_FACES = np.array([[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]])
 
 
+def unique_rows(a: np.ndarray, return_index: bool = False, return_inverse: bool = False, return_counts: bool = False):
+    """``np.unique(a, axis=0, ...)`` for a 2-D array of non-negative integers (faces, edges, pairs):
+    the same rows in the same lexicographic order, with the same first indices, inverse (1-D) and
+    counts, from one int64 key per row where the columns' ranges allow it. NumPy's axis=0 sorts a
+    structured view of the rows: 0.31 s of face_table's 0.35 s on a standard mesh's faces.
+
+    >>> import numpy as np
+    >>> rows, first = unique_rows(np.array([[2, 1], [0, 5], [2, 1]]), return_index=True)
+    >>> rows.tolist(), first.tolist()
+    ([[0, 5], [2, 1]], [1, 0])
+    """
+    a = np.asarray(a)
+    flags = dict(return_index=return_index, return_inverse=return_inverse, return_counts=return_counts)
+    span = a.max(axis=0).astype(np.int64) + 1 if a.ndim == 2 and len(a) and a.dtype.kind in "iu" else None
+    if span is None or a.min() < 0 or float(np.prod(span.astype(float))) >= 2.0 ** 62:
+        out = np.unique(a, axis=0, **flags)
+        if return_inverse:
+            out = list(out)
+            out[1 + return_index] = out[1 + return_index].ravel()
+            out = tuple(out)
+        return out
+    key = a[:, 0].astype(np.int64)
+    for j in range(1, a.shape[1]):
+        key = key * span[j] + a[:, j]
+    out = np.unique(key, **flags)
+    keys = out[0] if isinstance(out, tuple) else out
+    rows = np.empty((len(keys), a.shape[1]), a.dtype)
+    for j in range(a.shape[1] - 1, 0, -1):
+        keys, rows[:, j] = np.divmod(keys, span[j])
+    rows[:, 0] = keys
+    return (rows, *out[1:]) if isinstance(out, tuple) else rows
+
+
 def face_table(tets: np.ndarray, tet_label: np.ndarray):
     """Every face of the mesh once: (tri (f,3) outward from owner, owner tet, neighbour tet or -1).
 
@@ -33,14 +66,7 @@ def face_table(tets: np.ndarray, tet_label: np.ndarray):
     """
     tri = tets[:, TET_FACES].reshape(-1, 3)
     owner = np.repeat(np.arange(len(tets)), 4)
-    key = np.sort(tri, axis=1)
-    n = int(tets.max()) + 1 if len(tets) else 1
-    if n < 2_000_000:  # one int64 per face, ordered as the rows are (np.unique's axis=0 took 0.31 s of 0.35 here)
-        key = (key[:, 0].astype(np.int64) * n + key[:, 1]) * n + key[:, 2]
-        _, inv, cnt = np.unique(key, return_inverse=True, return_counts=True)
-    else:
-        _, inv, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
-    inv = inv.ravel()
+    _, inv, cnt = unique_rows(np.sort(tri, axis=1), return_inverse=True, return_counts=True)
     order = np.argsort(inv, kind="stable")
     nb = np.full(len(tri), -1, np.int64)
     # faces with count 2: pair them up
@@ -65,8 +91,7 @@ def triangle_components(tri: np.ndarray) -> np.ndarray:
     if len(tri) == 0:
         return np.zeros(0, int)
     e = np.sort(tri[:, [[0, 1], [1, 2], [2, 0]]].reshape(-1, 2), axis=1)
-    _, eid = np.unique(e, axis=0, return_inverse=True)
-    eid = eid.ravel()
+    _, eid = unique_rows(e, return_inverse=True)
     f = np.repeat(np.arange(len(tri)), 3)
     n_e = eid.max() + 1
     g = sparse.coo_matrix((np.ones(len(f)), (f, len(tri) + eid)), shape=(len(tri) + n_e,) * 2)
@@ -150,6 +175,6 @@ def is_watertight(tri: np.ndarray) -> tuple[bool, int]:
     if len(tri) == 0:
         return False, 0
     e = np.sort(tri[:, [[0, 1], [1, 2], [2, 0]]].reshape(-1, 2), axis=1)
-    _, cnt = np.unique(e, axis=0, return_counts=True)
+    _, cnt = unique_rows(e, return_counts=True)
     n_open = int((cnt % 2 == 1).sum())
     return n_open == 0, n_open
