@@ -66,7 +66,7 @@ class MeshPreset:
     #: tets under 5 deg both, 3318 against 3237 under 10 deg, 405,335 tets against 403,566); 10
     #: deg 12.3 s, 4413 under 10 deg; no exudation 10.8 s, min 2.85 deg, 85 under 5 deg. Not the
     #: standard default: the push-off on the 20-deg mesh took 133 Newton iterations (an increment
-    #: failed at MTH 5 and was cut back) and 20 min 12 s, where the unbounded mesh took 91-99
+    #: failed at MTH 5 and was cut back) and 20 min 12 s, where the unbounded mesh takes 91-100
     exude_bound: float = 0.0
     perturb: bool = True
     joint_void: float = 2.0
@@ -370,7 +370,11 @@ def _cgal_mesh(vol: np.ndarray, spacing, preset: MeshPreset, seed: int = 0):
         sizes[lab] = (preset.bone if L.is_bone(lab) else preset.achilles if lab == L.ACHILLES else
                       (preset.plantar or preset.soft) if lab == PLANTAR_FOREFOOT else preset.soft)
     import meshio
-    from _pygalmesh import _generate_from_inr_with_subdomain_sizing
+    try:
+        from _pygalmesh import _generate_from_inr_with_subdomain_sizing
+    except ImportError as e:  # pragma: no cover - depends on the install
+        raise MeshError("this pygalmesh has no binding _pygalmesh._generate_from_inr_with_subdomain_sizing "
+                        "(footfe calls it for the exudation's bound): pip install 'pygalmesh>=0.10.7,<0.11'") from e
 
     with tempfile.TemporaryDirectory() as td:
         log, inr, out = (os.path.join(td, f) for f in ("cgal.log", "volume.inr", "mesh.mesh"))

@@ -29,6 +29,7 @@ True
 from __future__ import annotations
 
 import ctypes
+import os
 import warnings
 
 import numpy as np
@@ -46,13 +47,15 @@ def _point_pypardiso_at_mkl() -> None:
     """pypardiso looks for MKL's runtime with a recursive glob over the whole environment (1 s at
     every import); MKL's wheel puts it in <prefix>/lib, so it is named there first."""
     import glob
-    import os
     import sys
 
     if "PYPARDISO_MKL_RT" not in os.environ:
         found = sorted(glob.glob(os.path.join(sys.prefix, "lib", "libmkl_rt.so*")))
         if found:
             os.environ["PYPARDISO_MKL_RT"] = found[0]
+
+
+try:  # MKL's wheels exist for x86-64 only (pyproject.toml)
     # MKL's conditional numerical reproducibility, read as MKL loads: without it PARDISO's
     # threads make the same factorisation differ in its last bits from one call to the next
     # (a standard tangent's solutions by up to 1e-5 in single precision, 2e-12 in double), and a
@@ -60,9 +63,6 @@ def _point_pypardiso_at_mkl() -> None:
     # 4107.3 or 4104.7 N). AUTO keeps the processor's own code path: the factorisation took as
     # long (3.58 s against 3.72 s on a standard tangent). A value the user set is left alone
     os.environ.setdefault("MKL_CBWR", "AUTO")
-
-
-try:  # MKL's wheels exist for x86-64 only (pyproject.toml)
     _point_pypardiso_at_mkl()
     from pypardiso import PyPardisoSolver as _PyPardisoSolver
     from pypardiso.pardiso_wrapper import PyPardisoError as _PyPardisoError
