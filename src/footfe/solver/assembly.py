@@ -170,7 +170,9 @@ class Assembler:
         indptr = np.zeros(self.n_dof + 1, np.int64)
         np.cumsum(row_len, out=indptr[1:])
         self._nnz = nnz = int(indptr[-1])
-        idx_t = np.int64 if nnz > 2**31 - 1 else np.int32
+        # np.bincount takes intp indices: an int32 scatter was converted at every call (0.15 s of a
+        # standard tangent's 2.2 s; 232 MB more kept for its 58 M entries)
+        idx_t = np.intp
         self._indices = np.empty(nnz, np.int32)
         for i in range(3):
             for k in range(3):
