@@ -768,7 +768,9 @@ class NodeToSurface:
                 # increment keeps pressing until the next renewal, so Newton never sees it switch
                 if self.plane is None:
                     self.off = overhangs(*self.small, self._boundary) | self.behind
-            self._accepted = False
+        # (for every pair, not only the renewing ones: update_at_begin must not take a failed
+        # increment's last evaluation for an accepted state's)
+        self._accepted = False
         if self._lam_pending is not None:  # the lagged update of the increment accepted last
             self.lam_conv, self._lam_pending = self._lam_pending, None
         self.lam = self.lam_conv.copy()
