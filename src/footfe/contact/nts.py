@@ -39,7 +39,7 @@ import scipy.sparse as sp
 from footfe.contact.friction import return_map
 from footfe.contact.normal import Hard
 from footfe.contact.pairs import ContactPair, RigidPlane
-from footfe.contact.search import Projection, closest_point_on_triangles, facet_normals, project_points
+from footfe.contact.search import Projection, facet_normals, plane_coordinates, project_points
 from footfe.errors import ModelError
 from footfe.solver.newton import first_refusal
 from footfe.solver.linalg import coo_sum
@@ -202,7 +202,7 @@ def overhangs(tri: np.ndarray, bary: np.ndarray, boundary: np.ndarray, tol: floa
 def _plane_coordinates(xs: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Barycentric coordinates (m, 3) of the projections of points xs (m, 3) onto the planes of
     facets v (m, 3, 3), unclamped (they may leave [0, 1] when a point slides past an edge)."""
-    return closest_point_on_triangles(xs, v[:, 0], v[:, 1], v[:, 2])[1]
+    return plane_coordinates(xs, v[:, 0], v[:, 1], v[:, 2])[0]
 
 
 def _gap_gradient(X4: np.ndarray) -> np.ndarray:

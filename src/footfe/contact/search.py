@@ -43,10 +43,9 @@ def facet_normals(a, b, c) -> tuple[np.ndarray, np.ndarray]:
     return cr / np.where(area2 > 0, area2, 1.0)[..., None], 0.5 * area2
 
 
-def closest_point_on_triangles(p, a, b, c):
-    """Closest points of p to triangles (a, b, c), all (..., 3): returns barycentric coordinates
-    (..., 3) of the clamped closest point and of the plane projection (Ericson, Real-Time
-    Collision Detection 5.1.5, vectorised by region masks)."""
+def plane_coordinates(p, a, b, c):
+    """Barycentric coordinates (..., 3) of the projections of p on the planes of triangles (a, b, c),
+    all (..., 3), unclamped, and whether each lies inside its triangle (...,)."""
     ab, ac, ap = b - a, c - a, p - a
     d00 = np.einsum("...i,...i->...", ab, ab)
     d01 = np.einsum("...i,...i->...", ab, ac)
@@ -57,12 +56,15 @@ def closest_point_on_triangles(p, a, b, c):
     den = np.where(den > 0, den, 1.0)
     v = (d11 * d20 - d01 * d21) / den
     w = (d00 * d21 - d01 * d20) / den
-    plane = np.stack([1 - v - w, v, w], axis=-1)
-    # clamp: if outside, the closest point lies on one of the three edges
+    return np.stack([1 - v - w, v, w], axis=-1), (v >= 0) & (w >= 0) & (v + w <= 1)
+
+
+def clamped_coordinates(p, a, b, c, plane, out):
+    """The barycentric coordinates ``plane`` (..., 3) of p on triangles (a, b, c) with those where
+    ``out`` (...,) replaced by the closest point's on the triangle's edges, for projections that lie
+    outside (Ericson, Real-Time Collision Detection 5.1.5, vectorised by region masks)."""
     best = plane.copy()
-    inside = (v >= 0) & (w >= 0) & (v + w <= 1)
-    if not inside.all():
-        out = ~inside
+    if out.any():
         cand = []
         for (i, j) in ((0, 1), (0, 2), (1, 2)):
             P = (a, b, c)
@@ -78,7 +80,7 @@ def closest_point_on_triangles(p, a, b, c):
         k = np.argmin(dist, axis=-1)
         bcs = np.stack([c_[1] for c_ in cand], axis=-2)
         best[out] = np.take_along_axis(bcs, k[..., None, None], axis=-2)[..., 0, :]
-    return best, plane, inside
+    return best
 
 
 def project_points(points: np.ndarray, x_master: np.ndarray, tris: np.ndarray, k: int = 8,
@@ -112,16 +114,23 @@ def project_points(points: np.ndarray, x_master: np.ndarray, tris: np.ndarray, k
     a, b, c = A[idx_c], B[idx_c], C[idx_c]
     pk = np.broadcast_to(points[:, None, :], a.shape)
     nrm, _ = facet_normals(a, b, c)
-    best, plane, _ = closest_point_on_triangles(pk, a, b, c)
+    plane, strict = plane_coordinates(pk, a, b, c)
+    inside = np.all(plane >= -inside_tol, axis=-1) & valid
+    has_in = inside.any(axis=1)
+    # a candidate's clamped point counts only where it can be picked: inside within the tolerance,
+    # the point's preferred facet, or any of a point with none inside. The standard pad's search
+    # (38k points near it, 303k candidates) clamps 13k instead of 268k: 0.42 -> 0.25 s, the same bits
+    clamp = valid & (inside | ~has_in[:, None])
+    if prefer is not None:
+        clamp |= valid & (idx_c == prefer[:, None])
+    best = clamped_coordinates(pk, a, b, c, plane, clamp & ~strict)
     q = np.einsum("nkj,nkji->nki", best, np.stack([a, b, c], axis=-2))
     gap = np.einsum("nki,nki->nk", pk - q, nrm)
     dclamp = np.linalg.norm(pk - q, axis=-1)
-    inside = np.all(plane >= -inside_tol, axis=-1) & valid
     # score: inside candidates by |gap|, others by clamped distance, inside always first
     big = np.inf
     score_in = np.where(inside, np.abs(gap), big)
     score_out = np.where(valid, dclamp, big)
-    has_in = inside.any(axis=1)
     pick = np.where(has_in, np.argmin(score_in, axis=1), np.argmin(score_out, axis=1))
     if prefer is not None:
         rows = np.arange(n)
