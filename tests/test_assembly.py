@@ -152,3 +152,33 @@ def test_spread_truss_weights_are_checked():
         TrussBlock("lig", [[0, 1, 2]], TrussElastic(260.0), 18.4, weights=[[-0.5, -0.4, 1.0]])
     with pytest.raises(ModelError, match="weights need the elements' shape"):
         TrussBlock("lig", [[0, 1, 2]], TrussElastic(260.0), 18.4, weights=[[-1.0, 1.0]])
+
+
+def test_elements_between_held_nodes_are_left_out_and_nothing_else_changes_to_the_bit():
+    # 10,368 tets: a block whose tangent scatter (1.5 M entries) splits over two threads, so the
+    # split's place among the rows left is checked too
+    nodes, tets = box_tets((12.0, 12.0, 12.0), (12, 12, 12))
+    nodes = distort_interior(nodes, 0.05)
+    model = Model(nodes, [SolidBlock("s", tets, plantar_tissue()), SolidBlock("b", tets[:500], LinearElastic(7300.0, 0.3))])
+    held = np.flatnonzero(nodes[:, 0] <= 4.0 + 1e-9)  # a third of the box, fixed
+    free_dofs = np.setdiff1d(np.arange(model.n_dof), (3 * held[:, None] + np.arange(3)).ravel())
+    u = np.zeros(model.n_dof)
+    u[free_dofs] = 0.05 * np.random.default_rng(3).standard_normal(len(free_dofs))
+    every, some = Assembler(model, n_threads=2), Assembler(model, n_threads=2)
+    some.hold(held)
+    n_rows = sum(len(d.V) for _, d in some.solids)
+    assert n_rows < len(tets) + 500 - 3000  # the held third's tets are out
+    f1, K1, _ = every.assemble(u)
+    f2, K2, _ = some.assemble(u)
+    assert np.array_equal(f1, f2)  # forces, the supports' reactions included
+    assert (K1[free_dofs] != K2[free_dofs]).nnz == 0  # every free row, to the bit
+    # a held node that moves after all: its elements count again
+    u[3 * held[5] + 1] = 0.01
+    f1, K1, _ = every.assemble(u)
+    f2, K2, _ = some.assemble(u)
+    assert np.abs(f1 - f2).max() <= 1e-12 * np.abs(f1).max() and abs(K1 - K2).max() <= 1e-12 * abs(K1).max()
+    # and with no nodes held, every row again, in its place
+    some.hold(None)
+    assert [len(d.V) for _, d in some.solids] == [len(tets), 500]
+    f2, K2, _ = some.assemble(u + 0.0)
+    assert np.array_equal(f1, f2) and (K1 != K2).nnz == 0

@@ -10,7 +10,9 @@ A 2-node truss of axial force N(L) along the current unit vector n has
 
 Elements are processed in cache-sized chunks on a thread pool (NumPy releases the GIL in its
 kernels); the CSR sparsity pattern and the scatter map are computed once per model, when a
-tangent is first asked for.
+tangent is first asked for. Elements whose nodes are all held at zero displacement
+(:meth:`Assembler.hold`) stay in their reference state: they are left out while those nodes do
+not move.
 """
 
 from __future__ import annotations
@@ -44,6 +46,8 @@ class SolidData:
     scatter: np.ndarray | None = None  # (m*144,) positions in the CSR data array
     order: np.ndarray | None = None  # (m,) the block's element index of each row (rows sorted for locality)
     buffers: dict | None = None  # element force / stiffness arrays reused between calls (no page faults)
+    rows: np.ndarray | None = None  # (m,) each row's position among all the block's rows (held ones included)
+    cuts: np.ndarray | None = None  # entry offsets where the tangent's scatter splits over the thread pool
 
     def buffer(self, name: str, shape: tuple) -> np.ndarray:
         if self.buffers is None:
@@ -65,17 +69,41 @@ class TrussData:
     scatter: np.ndarray | None = None
 
 
-def _bincount(idx: np.ndarray, w: np.ndarray, n: int, pool: ThreadPoolExecutor | None, parts: int) -> np.ndarray:
-    """np.bincount(idx, w, minlength=n), split over the thread pool (bincount releases the GIL)."""
-    if pool is None or parts < 2 or len(idx) < 1_000_000:
+def _bincount(idx: np.ndarray, w: np.ndarray, n: int, pool: ThreadPoolExecutor | None, cuts: np.ndarray | None) -> np.ndarray:
+    """np.bincount(idx, w, minlength=n), split over the thread pool at the entry offsets ``cuts``
+    (bincount releases the GIL; None: in one piece). Each part's sums are added in order."""
+    if pool is None or cuts is None:
         return np.bincount(idx, weights=w, minlength=n)
-    cuts = np.linspace(0, len(idx), parts + 1).astype(np.int64)
     outs = list(pool.map(lambda k: np.bincount(idx[cuts[k]:cuts[k + 1]], weights=w[cuts[k]:cuts[k + 1]], minlength=n),
-                         range(parts)))
+                         range(len(cuts) - 1)))
     total = outs[0]
     for o in outs[1:]:
         total += o
     return total
+
+
+def _pool_cuts(rows: np.ndarray, m_all: int, parts: int, per: int = 144) -> np.ndarray | None:
+    """The offsets in a block's entries (``per`` a row, of the rows ``rows`` among ``m_all``) where the
+    scatter of all ``m_all`` rows would split in ``parts`` (None: not split, under 1 M entries), so
+    that each position's sum is taken in the same order and grouping whichever rows are left out."""
+    total = m_all * per
+    if parts < 2 or total < 1_000_000:
+        return None
+    full = np.linspace(0, total, parts + 1).astype(np.int64)
+    kept = np.zeros(m_all + 1, np.int64)
+    kept[rows + 1] = 1
+    before = np.cumsum(kept)  # rows kept before each row
+    row, within = full // per, full % per
+    inside = np.zeros(len(full), bool)
+    inside[row < m_all] = kept[row[row < m_all] + 1] == 1
+    return before[row] * per + np.where(inside, within, 0)
+
+
+def _rows_of(d: SolidData, keep: np.ndarray) -> SolidData:
+    """The rows ``keep`` (bool) of a block's data, in their order."""
+    scatter = None if d.scatter is None else d.scatter.reshape(len(keep), -1)[keep].reshape(-1)
+    return SolidData(d.elements[keep], d.dofs[keep], d.dN[keep], d.V[keep], d.material, scatter, d.order[keep],
+                     rows=d.rows[keep])
 
 
 class InvertedElementsError(ArithmeticError):
@@ -107,7 +135,9 @@ class Assembler:
             el = b.elements[order]
             dN, V = tet_gradients(X[el])
             dofs = (3 * el[:, :, None] + np.arange(3)).reshape(-1, 12)
-            self.solids.append((b.name, SolidData(el, dofs, dN, V, b.material, order=order)))
+            rows = np.arange(len(el))
+            self.solids.append((b.name, SolidData(el, dofs, dN, V, b.material, order=order, rows=rows,
+                                                  cuts=_pool_cuts(rows, len(el), self.n_threads))))
         self.trusses: list[tuple[str, TrussData]] = []
         for b in model.truss_blocks:
             L0 = np.linalg.norm(b.chord(X), axis=1)
@@ -123,6 +153,54 @@ class Assembler:
         # five patterns of the standard foot built for nothing, seconds each)
         self._indptr = None
         self._last = None  # (u, K or None, energy or None, force_scale, f) of the last evaluation
+        self._held_nodes: np.ndarray | None = None  # nodes held at zero (hold), sorted
+        self._held: dict[str, SolidData] = {}  # per block, its rows left out while those nodes stay at zero
+
+    # ------------------------------------------------------------------ held nodes
+    def hold(self, nodes) -> None:
+        """Declare the nodes whose three displacements are prescribed zero (None: none). An element
+        with all four nodes among them stays in its reference state, so its forces are zero (a
+        stress-free reference: S(C = I) = 0, checked) and its tangent falls on held DOFs only:
+        it is left out of the evaluations while every held node's displacement is exactly zero
+        (checked at each; else it is evaluated too). The push-off's fixed tibia and fibula: 49k of
+        the standard model's 468k tets. The forces and the tangent's free rows are the same to
+        the bit as with every element (the pool's split of the scatter is kept where it was);
+        the force scale (ABAQUS's q) can differ in its last bits (a shorter sum)."""
+        key = None if nodes is None or len(nodes) == 0 else np.unique(np.asarray(nodes, np.int64))
+        if (key is None and self._held_nodes is None) or (
+                key is not None and self._held_nodes is not None and np.array_equal(key, self._held_nodes)):
+            return
+        held = np.zeros(self.model.n_nodes, bool)
+        if key is not None:
+            held[key] = True
+        if self._indptr is None and key is not None:
+            self._build_pattern()  # the scatter maps, of every row, before any row is set aside
+        for i, (name, d) in enumerate(self.solids):
+            d = self._all_rows(d, self._held.pop(name, None))
+            out = held[d.elements].all(axis=1) if key is not None else np.zeros(len(d.elements), bool)
+            if out.any() and np.any(d.material.stress(np.eye(3)[None])):
+                out[:] = False  # a prestressed reference: its elements carry forces where they are
+            if out.any():
+                self._held[name] = _rows_of(d, out)
+                d = _rows_of(d, ~out)
+            d.cuts = _pool_cuts(d.rows, len(out), self.n_threads)
+            self.solids[i] = (name, d)
+        self._held_nodes = key
+        self._last = None
+
+    @staticmethod
+    def _all_rows(d: SolidData, held: SolidData | None) -> SolidData:
+        """The block's rows, active and held, back in their order."""
+        if held is None:
+            return d
+        both = [d, held]
+        rows = np.concatenate([x.rows for x in both])
+        order = np.argsort(rows, kind="stable")
+        cat = lambda f: np.concatenate([getattr(x, f) for x in both])[order]  # noqa: E731
+        scatter = None if d.scatter is None else np.concatenate(
+            [x.scatter.reshape(len(x.rows), -1) for x in both])[order].reshape(-1)
+        return SolidData(cat("elements"), cat("dofs"), cat("dN"), cat("V"), d.material, scatter, cat("order"),
+                         rows=rows[order])
 
     # ------------------------------------------------------------------ pattern
     @property
@@ -276,8 +354,12 @@ class Assembler:
         # the residual alone is cheap per element: the pool's hand-offs cost more than the second
         # core gains (measured on 48k tets: 45 ms serial against 64-74 ms on two threads)
         pool = ThreadPoolExecutor(self.n_threads) if self.n_threads > 1 and tangent else None
+        blocks = self.solids
+        if self._held and u3[self._held_nodes].any():
+            # a held node has moved (not a zero-displacement support after all): its elements too
+            blocks = blocks + list(self._held.items())
         try:
-            for name, d in self.solids:
+            for name, d in blocks:
                 m = len(d.V)
                 fe = d.buffer("f", (m, 12))
                 ke = d.buffer("k", (m, 144)) if tangent else None
@@ -300,7 +382,7 @@ class Assembler:
                 abs_sum += float(a.sum())
                 abs_n += int(np.count_nonzero(a))
                 if tangent:
-                    data += _bincount(d.scatter, ke.ravel(), self.nnz, pool, self.n_threads)
+                    data += _bincount(d.scatter, ke.ravel(), self.nnz, pool, d.cuts)
                 if want_energy:
                     energy += float(we.sum())
         finally:

@@ -691,6 +691,11 @@ class NewtonSolver:
             # the coarse foot) and the first iteration of the step redoes the analysis
             self._part = _Partition(self.asm, dofs_c)
         part = self._part
+        # supports held at zero all through the step (the push-off's tibia and fibula): the elements
+        # between them stay in their reference state and are left out of the assembly
+        zero = (vals_start == 0) & (vals_end == 0)
+        nodes, count = np.unique(dofs_c[zero] // 3, return_counts=True)
+        self.asm.hold(nodes[count == 3])
         f_start = self.f_prev
         f_end = step.loads.vector(n)
         if control is not None:
