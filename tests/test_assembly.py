@@ -182,3 +182,33 @@ def test_elements_between_held_nodes_are_left_out_and_nothing_else_changes_to_th
     assert [len(d.V) for _, d in some.solids] == [len(tets), 500]
     f2, K2, _ = some.assemble(u + 0.0)
     assert np.array_equal(f1, f2) and (K1 != K2).nnz == 0
+
+
+class _Recorder:
+    """A contribution that pulls every node towards the origin and remembers where it was evaluated."""
+
+    def __init__(self):
+        self.where = None
+
+    def evaluate(self, u, tangent=True):
+        self.where = u.copy()
+        import scipy.sparse as sp
+
+        return -0.5 * u, (sp.identity(len(u), format="csr") * 0.5 if tangent else None), True
+
+
+def test_contributions_evaluated_beside_the_assembly_give_the_same_bits_and_an_inverted_state_leaves_them_untouched():
+    from footfe.solver.newton import _System
+
+    model = _model(plantar_tissue())
+    u = 0.05 * np.random.default_rng(4).standard_normal(model.n_dof)
+    turn, beside = _System(Assembler(model, n_threads=1), [_Recorder()]), _System(Assembler(model, n_threads=2), [_Recorder()])
+    assert turn._worker is None and beside._worker is not None
+    f1, (K1, E1, _) = turn(u)
+    f2, (K2, E2, _) = beside(u)
+    assert np.array_equal(f1, f2) and abs(K1 - K2).max() == 0 and abs(E1 - E2).max() == 0
+    bad = u.copy()
+    bad[3 * model.solid_blocks[0].elements[0, 0] + 2] = 5.0  # a node through its element
+    with pytest.raises(InvertedElementsError):
+        beside(bad, tangent=False)
+    assert np.array_equal(beside.contributions[0].where, u)  # as if it had not been asked

@@ -33,6 +33,7 @@ factor is solved for, not searched for: the constraint meets its target to Newto
 from __future__ import annotations
 
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, fields, replace
 from typing import Callable
 
@@ -334,6 +335,8 @@ class _System:
     def __init__(self, asm: Assembler, contributions):
         self.asm = asm
         self.contributions = list(contributions or [])
+        #: one thread that evaluates the contributions while the assembler works (None: in turn)
+        self._worker = ThreadPoolExecutor(1) if self.contributions and asm.n_threads > 1 else None
         #: (spring stiffness per DOF, state the springs hold to) while an increment is stabilised
         self.stabilization: tuple[np.ndarray, np.ndarray] | None = None
         #: footfe.solver.rigid.StiffBodies whose corrections turn them exactly (None: all linear)
@@ -347,15 +350,37 @@ class _System:
         return self.stiff_bodies.advance(u, free, delta, s)
 
     def __call__(self, u: np.ndarray, tangent: bool = True):
-        f, K, _ = self.asm.assemble(u, tangent=tangent)
+        if self._worker is None:
+            f, K, _ = self.asm.assemble(u, tangent=tangent)
+            evaluated = [c.evaluate(u, tangent) for c in self.contributions]
+        else:
+            # the contributions (contact, tendons) on a second thread while the solids assemble
+            # (the standard push-off's tangent 2.83 -> 1.94 s, its residual 0.76 -> 0.54 s,
+            # medians of 5), their sums taken in the same order as in turn: the same bits. An
+            # evaluation the assembler refuses (inverted elements) leaves the contributions as they
+            # were: an evaluation only rebinds their attributes (the last evaluation, the search's
+            # preferred facets), which a shallow copy restores
+            kept = [dict(vars(c)) for c in self.contributions]
+            job = self._worker.submit(lambda: [c.evaluate(u, tangent) for c in self.contributions])
+            try:
+                f, K, _ = self.asm.assemble(u, tangent=tangent)
+            except BaseException:
+                try:
+                    job.result()
+                except Exception:  # the assembler's error is the one to report
+                    pass
+                for c, d in zip(self.contributions, kept):
+                    vars(c).clear()
+                    vars(c).update(d)
+                raise
+            evaluated = job.result()
         extras, symmetric = [], True
         if self.stabilization is not None:
             k_s, u_s = self.stabilization
             f = f + k_s * (u - u_s)
             if tangent:
                 extras.append(sp.diags(k_s, format="csr"))
-        for c in self.contributions:
-            fc, Kc, sym = c.evaluate(u, tangent)
+        for fc, Kc, sym in evaluated:
             f = f + fc
             if Kc is not None:
                 extras.append(Kc)
