@@ -66,7 +66,8 @@ class MeshPreset:
     #: tets under 5 deg both, 3318 against 3237 under 10 deg, 405,335 tets against 403,566); 10
     #: deg 12.3 s, 4413 under 10 deg; no exudation 10.8 s, min 2.85 deg, 85 under 5 deg. Not the
     #: standard default: the push-off on the 20-deg mesh took 133 Newton iterations (an increment
-    #: failed at MTH 5 and was cut back) and 20 min 12 s, where the unbounded mesh takes 91-100
+    #: failed at MTH 5 and was cut back) and 20 min 12 s, and 123 (21 min 42 s) once runs were
+    #: reproducible (session 39, meshing 52.1 s), where the unbounded mesh takes 100 (17 min 13 s)
     exude_bound: float = 0.0
     perturb: bool = True
     joint_void: float = 2.0

@@ -354,9 +354,10 @@ class _System:
             f, K, _ = self.asm.assemble(u, tangent=tangent)
             evaluated = [c.evaluate(u, tangent) for c in self.contributions]
         else:
-            # the contributions (contact, tendons) on a second thread while the solids assemble
-            # (the standard push-off's tangent 2.83 -> 1.94 s, its residual 0.76 -> 0.54 s,
-            # medians of 5), their sums taken in the same order as in turn: the same bits. An
+            # the contributions (contact, tendons) on a second thread while the solids assemble,
+            # their sums taken in the same order as in turn: the same bits. A standard push-off
+            # run: its residuals 0.59 -> 0.48 s, its tangents 2.27 -> 2.09 s (the assembler's own
+            # pool has the second core then; alone on one state: 0.76 -> 0.54 and 2.83 -> 1.94). An
             # evaluation the assembler refuses (inverted elements) leaves the contributions as they
             # were: an evaluation only rebinds their attributes (the last evaluation, the search's
             # preferred facets), which a shallow copy restores
