@@ -399,11 +399,3 @@ class Assembler:
         #: ~0 at equilibrium, so it cannot serve as the scale of the residual tolerance
         self.force_scale = abs_sum / abs_n if abs_n else 0.0
         return f, (self.matrix(data) if tangent else None), (energy if want_energy else None)
-
-    def min_jacobian(self, u: np.ndarray) -> float:
-        u3 = u.reshape(-1, 3)
-        jmin = np.inf
-        for _, d in self.solids:
-            F = deformation_gradient(u3[d.elements], d.dN)
-            jmin = min(jmin, float(det3(F).min()))
-        return jmin
