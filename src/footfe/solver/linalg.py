@@ -336,13 +336,14 @@ class LinearSolver:
         self._pattern_key: tuple | None = None
         self._pardiso: dict[tuple[int, bool], _Pardiso] = {}
         self.last_backend = ""
-        self._resolve = None  # b -> x with the last factorisation
+        self._resolve = None  # (b, rtol) -> x with the last factorisation
 
-    def resolve(self, b: np.ndarray) -> np.ndarray:
-        """x = K^-1 b with the K of the last :meth:`solve` (its factorisation reused)."""
+    def resolve(self, b: np.ndarray, rtol: float = REFINE_TOL) -> np.ndarray:
+        """x = K^-1 b with the K of the last :meth:`solve` (its factorisation reused); ``rtol``: the
+        relative residual the mixed-precision solve refines to (a direct one is exact already)."""
         if self._resolve is None:
             raise LinearSolverError("resolve() before any solve(): there is no factorisation to reuse")
-        x = self._resolve(b)
+        x = self._resolve(b, rtol)
         if not np.all(np.isfinite(x)):
             raise LinearSolverError("the reused factorisation returned non-finite values")
         return x
@@ -354,7 +355,7 @@ class LinearSolver:
         K = sp.csc_matrix(K)
         self._resolve = None
         if K.shape[0] == 0:
-            self._resolve = np.zeros_like
+            self._resolve = lambda r, tol: np.zeros_like(r)
             return np.zeros_like(b)
         if self.backend == "pardiso" or (self.backend == "auto" and _PyPardisoSolver is not None):
             return self._pardiso_solve(K, b, symmetric, rtol=rtol)
@@ -420,8 +421,8 @@ class LinearSolver:
             return None
         self.last_backend = "pardiso-mixed"
 
-        def resolve(r: np.ndarray) -> np.ndarray:
-            y = preconditioned_cg(K, r, solver.resolve(r), solver.resolve)
+        def resolve(r: np.ndarray, tol: float) -> np.ndarray:
+            y = preconditioned_cg(K, r, solver.resolve(r), solver.resolve, tol=tol)
             return y if y is not None else self._pardiso_solve(K, r, True, mixed=False)
 
         self._resolve = resolve
@@ -467,7 +468,7 @@ class LinearSolver:
             else:
                 _check_solution(K, x, b, "PARDISO")
             self.last_backend = "pardiso" if mtype == -2 else "pardiso-lu"
-            self._resolve = solver.resolve
+            self._resolve = lambda r, tol: solver.resolve(r)
             return x
         raise AssertionError("unreachable")  # pragma: no cover
 
@@ -482,7 +483,7 @@ class LinearSolver:
         self._factor = factor
         x = factor(b)
         _check_solution(K, x, b, "CHOLMOD")
-        self._resolve = factor
+        self._resolve = lambda r, tol: factor(r)
         return x
 
     def _preconditioned_gmres(self, K: sp.csc_matrix, b: np.ndarray, rtol: float = 1e-10) -> np.ndarray | None:
@@ -502,7 +503,7 @@ class LinearSolver:
         if info != 0 or not np.all(np.isfinite(x)) or np.linalg.norm(K @ x - b) > 1e-8 * max(bnorm, 1e-300):
             return None
         self.last_backend = "cholmod+gmres"
-        self._resolve = lambda r: spla.gmres(K, r, M=M, rtol=rtol, atol=0.0, restart=40, maxiter=3)[0]
+        self._resolve = lambda r, tol: spla.gmres(K, r, M=M, rtol=rtol, atol=0.0, restart=40, maxiter=3)[0]
         return x
 
     def _lu(self, K: sp.csc_matrix, b: np.ndarray) -> np.ndarray:
@@ -517,7 +518,7 @@ class LinearSolver:
         if not np.all(np.isfinite(x)):
             raise LinearSolverError("LU solve returned non-finite values: the tangent is singular")
         self.last_backend = "superlu"
-        self._resolve = lu.solve
+        self._resolve = lambda r, tol: lu.solve(r)
         return x
 
 
