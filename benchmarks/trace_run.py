@@ -9,7 +9,8 @@ behind the README's standard-resolution figures (sessions 21-23).
 Arguments are `footfe`'s own. Lines start with ``[trace]``; the run's own output is unchanged.
 ``--timers`` (first) adds, after every increment, a ``[time]`` line of cumulative wall seconds and
 calls: the linear solves (``linsolve``; of which PARDISO's single- and double-precision factorise +
-solve, ``pardiso-s`` / ``pardiso-d``, and the conjugate gradients, ``cg``), the tangent assemblies
+solve, ``pardiso-s`` / ``pardiso-d``, and the conjugate gradients, ``cg``), the solves on a
+factorisation kept (``resolve``: a controlled step's load pattern; its CG counts in ``cg`` too), the tangent assemblies
 inside the line search and outside it (``ls-system-K``, ``system-K``; of which the solids,
 ``asm-K``, the foot-pad contact, ``contact-FOOT_PAD-K``, and the articular pairs together,
 ``contact-joints-K``), the residual-only ones (``-f``) and the free-free block's extraction
@@ -71,6 +72,7 @@ def _install_timers() -> None:
         return "K" if tangent else "f"
 
     linalg.LinearSolver.solve = timed(linalg.LinearSolver.solve, lambda *a, **k: "linsolve")
+    linalg.LinearSolver.resolve = timed(linalg.LinearSolver.resolve, lambda *a, **k: "resolve")
     linalg._Pardiso.__call__ = timed(linalg._Pardiso.__call__, lambda self, *a, **k: "pardiso-" + ("s" if self.single else "d"))
     linalg.preconditioned_cg = timed(linalg.preconditioned_cg, lambda *a, **k: "cg")
     assembly.Assembler.assemble = timed(assembly.Assembler.assemble, lambda self, u, tangent=True, **k: f"asm-{kind(tangent)}")
