@@ -1041,8 +1041,8 @@ def _increment(system, lin, part, u_conv, f_ext, dofs_c, uc_target, q_hist, opt,
             # the bordered system by two solves on one factorisation (the BFGS inverse where that
             # is the direction's): du = a + dmu b meets g . du = the constraint's residual. The
             # second to the first's forcing term: refined to REFINE_TOL, its CG missed that within
-            # CG_MAXITER and fell back to a double-precision factorisation (10 s) twice in the
-            # standard push-off's landing and settling, and the run took 64 s longer (16 min 09 s)
+            # CG_MAXITER and fell back to a double-precision factorisation (10 s) in the standard
+            # push-off's landing and first update, and the run took 64 s longer (16 min 09 s now)
             try:
                 b = lin.resolve(p_free, rtol=eta) if fresh else _bfgs_direction(lin, updates, p_free)
             except LinearSolverError as exc:
