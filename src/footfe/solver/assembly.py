@@ -106,6 +106,20 @@ def _rows_of(d: SolidData, keep: np.ndarray) -> SolidData:
                      rows=d.rows[keep])
 
 
+def _all_rows(d: SolidData, held: SolidData | None) -> SolidData:
+    """A block's rows, active (``d``) and held, back in their order."""
+    if held is None:
+        return d
+    both = [d, held]
+    rows = np.concatenate([x.rows for x in both])
+    order = np.argsort(rows, kind="stable")
+    cat = lambda f: np.concatenate([getattr(x, f) for x in both])[order]  # noqa: E731
+    scatter = None if d.scatter is None else np.concatenate(
+        [x.scatter.reshape(len(x.rows), -1) for x in both])[order].reshape(-1)
+    return SolidData(cat("elements"), cat("dofs"), cat("dN"), cat("V"), d.material, scatter, cat("order"),
+                     rows=rows[order])
+
+
 class InvertedElementsError(ArithmeticError):
     """Raised inside Newton when a trial state has elements with det F <= 0 (triggers line search / cutback)."""
 
@@ -176,7 +190,7 @@ class Assembler:
         if self._indptr is None and key is not None:
             self._build_pattern()  # the scatter maps, of every row, before any row is set aside
         for i, (name, d) in enumerate(self.solids):
-            d = self._all_rows(d, self._held.pop(name, None))
+            d = _all_rows(d, self._held.pop(name, None))
             out = held[d.elements].all(axis=1) if key is not None else np.zeros(len(d.elements), bool)
             if out.any() and np.any(d.material.stress(np.eye(3)[None])):
                 out[:] = False  # a prestressed reference: its elements carry forces where they are
@@ -187,20 +201,6 @@ class Assembler:
             self.solids[i] = (name, d)
         self._held_nodes = key
         self._last = None
-
-    @staticmethod
-    def _all_rows(d: SolidData, held: SolidData | None) -> SolidData:
-        """The block's rows, active and held, back in their order."""
-        if held is None:
-            return d
-        both = [d, held]
-        rows = np.concatenate([x.rows for x in both])
-        order = np.argsort(rows, kind="stable")
-        cat = lambda f: np.concatenate([getattr(x, f) for x in both])[order]  # noqa: E731
-        scatter = None if d.scatter is None else np.concatenate(
-            [x.scatter.reshape(len(x.rows), -1) for x in both])[order].reshape(-1)
-        return SolidData(cat("elements"), cat("dofs"), cat("dN"), cat("V"), d.material, scatter, cat("order"),
-                         rows=rows[order])
 
     # ------------------------------------------------------------------ pattern
     @property

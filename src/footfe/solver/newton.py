@@ -350,9 +350,12 @@ class _System:
         return self.stiff_bodies.advance(u, free, delta, s)
 
     def __call__(self, u: np.ndarray, tangent: bool = True):
+        def contributions():
+            return [c.evaluate(u, tangent) for c in self.contributions]
+
         if self._worker is None:
             f, K, _ = self.asm.assemble(u, tangent=tangent)
-            evaluated = [c.evaluate(u, tangent) for c in self.contributions]
+            evaluated = contributions()
         else:
             # the contributions (contact, tendons) on a second thread while the solids assemble,
             # their sums taken in the same order as in turn: the same bits. A standard push-off
@@ -362,7 +365,7 @@ class _System:
             # were: an evaluation only rebinds their attributes (the last evaluation, the search's
             # preferred facets), which a shallow copy restores
             kept = [dict(vars(c)) for c in self.contributions]
-            job = self._worker.submit(lambda: [c.evaluate(u, tangent) for c in self.contributions])
+            job = self._worker.submit(contributions)
             try:
                 f, K, _ = self.asm.assemble(u, tangent=tangent)
             except BaseException:
